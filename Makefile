@@ -1,0 +1,47 @@
+# Two commands do everything on a fresh machine:
+#   make train   -- the main job (training in simulation); creates .venv on first use
+#   make test    -- the test suite (the command CI runs)
+# On a machine with apt-installed ROS 2 Jazzy, source /opt/ros/jazzy/setup.bash and add ROS=system:
+# the venv then sees the system rclpy and skips the PyPI ROS wheels.
+
+VENV       ?= .venv
+PY         := $(VENV)/bin/python
+ROS        ?= pip
+TORCH_SPEC ?= torch==2.13.0
+EXTRAS     := $(if $(filter system,$(ROS)),dev,ros,dev)
+STAMP      := $(VENV)/.installed-$(ROS)
+
+export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export MUJOCO_GL ?= egl
+export OMP_NUM_THREADS ?= 1
+
+RUN        ?= runs/main
+TRAIN_ENV  ?= InvertedPendulum-v5
+TRAIN_STEPS ?= 5000
+
+.PHONY: install train test lint bench clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	python3 -m venv $(if $(filter system,$(ROS)),--system-site-packages) $(VENV)
+	$(VENV)/bin/pip install --quiet --upgrade pip
+	$(VENV)/bin/pip install --quiet "$(TORCH_SPEC)"
+	$(VENV)/bin/pip install --quiet -e ".[$(EXTRAS)]"
+	touch $@
+
+train: $(STAMP)
+	$(PY) -m mopac_core train --env $(TRAIN_ENV) --algo mopac --steps $(TRAIN_STEPS) --seed 0 --out $(RUN)
+	$(PY) -m mopac_core plot $(RUN) --out $(RUN)/learning_curve.png
+
+test: $(STAMP)
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+bench: $(STAMP)
+	$(PY) -m mopac_core bench all
+
+clean:
+	rm -rf $(VENV) .pytest_cache

@@ -1,0 +1,1 @@
+"""apriltag_tracker."""

@@ -1,0 +1,1 @@
+"""openhand_driver."""
