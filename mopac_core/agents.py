@@ -1,0 +1,244 @@
+"""The four agents behind one interface.
+
+    agent.act(obs, deterministic)      -> action in [-1, 1]^a
+    agent.observe(s, a, r, s', term)   add one env transition to D_env
+    agent.train()                      all training due for the env steps observed so far
+    agent.state_dict() / load_state_dict(state)
+
+`sac`   model-free SAC on D_env.
+`mbpo`  SAC on D_env u D_model, D_model filled with branched policy rollouts.
+`mopac` SAC on D_env u D_model, D_model filled with model predictive rollouts (MPR).
+`mbrl`  acts with MPPI on the learned model; no policy, no value function.
+The environment always sees the agent's own policy (or planner): MPR only makes model data.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+import torch
+
+from mopac_core.buffers import ReplayBuffer, sample_mixed
+from mopac_core.config import AgentConfig, rollout_horizon, to_dict
+from mopac_core.ensemble import ProbabilisticEnsemble
+from mopac_core.model_rollout import ModelEnv, Rollout, policy_rollout
+from mopac_core.mppi import MPPIPlanner
+from mopac_core.mpr import model_predictive_rollouts
+from mopac_core.sac import SAC
+from mopac_core.termination import TerminationFn
+
+
+class Agent(ABC):
+    """Counters, D_env, random warm-up and RNG state shared by every agent."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: AgentConfig, seed: int = 0):
+        self.obs_dim, self.act_dim, self.cfg = obs_dim, act_dim, cfg
+        self.rng = np.random.default_rng(seed)
+        torch.manual_seed(seed)
+        self.env_buffer = ReplayBuffer(obs_dim, act_dim, cfg.env_buffer_size)
+        self.env_steps = 0  # transitions observed
+        self.trained_steps = 0  # env steps whose training is done
+        self.updates = 0  # gradient steps taken
+
+    @property
+    def epoch(self) -> int:
+        return self.env_steps // self.cfg.epoch_length
+
+    @property
+    def warming_up(self) -> bool:
+        return self.env_steps < self.cfg.random_steps
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        if self.warming_up and not deterministic:
+            return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+        return self._act(np.asarray(obs, np.float32), deterministic)
+
+    def observe(self, obs, act, rew, next_obs, terminated) -> None:
+        self.env_buffer.add(obs, act, rew, next_obs, float(terminated))
+        self.env_steps += 1
+
+    def train(self) -> dict[str, float]:
+        """Do the training due for env steps observed since the last call; return metrics.
+
+        Every env step after the random warm-up earns updates_per_step gradient steps; a model
+        fit and a round of rollouts are due at the end of the warm-up and then every
+        model_train_freq env steps (once per call however many are due, rollouts per round).
+        """
+        if self.warming_up:
+            self.trained_steps = self.env_steps
+            return {}
+        first = self.trained_steps < self.cfg.random_steps or self.trained_steps == 0
+        rounds = self.env_steps // self.cfg.model_train_freq - (
+            self.trained_steps // self.cfg.model_train_freq)
+        new_steps = self.env_steps - max(self.trained_steps, self.cfg.random_steps)
+        self.trained_steps = self.env_steps
+        return self._train(new_steps, max(rounds, int(first)))
+
+    def reset(self) -> None:  # noqa: B027 - optional hook, most agents keep no episode state
+        """Called at the start of every episode (train or eval)."""
+
+    @abstractmethod
+    def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        """The agent's own action for obs [o]."""
+
+    @abstractmethod
+    def _train(self, new_steps: int, model_rounds: int) -> dict[str, float]:
+        """Train for `new_steps` new env steps, with `model_rounds` model fits/rollouts due."""
+
+    # -- checkpoints ------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {"config": to_dict(self.cfg), "env_steps": self.env_steps,
+                "trained_steps": self.trained_steps, "updates": self.updates,
+                "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                "env_buffer": self.env_buffer.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.env_steps, self.trained_steps = state["env_steps"], state["trained_steps"]
+        self.updates = state["updates"]
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        self.env_buffer.load_state_dict(state["env_buffer"])
+
+
+class SACAgent(Agent):
+    """Model-free SAC: G gradient steps per env step on batches from D_env."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: AgentConfig, seed: int = 0):
+        super().__init__(obs_dim, act_dim, cfg, seed)
+        self.sac = SAC(obs_dim, act_dim, cfg.sac)
+
+    def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        return self.sac.act(obs, deterministic)
+
+    def _batch(self):
+        return self.env_buffer.sample(self.cfg.sac.batch_size, self.rng)
+
+    def _train(self, new_steps: int, model_rounds: int) -> dict[str, float]:
+        metrics: dict[str, Any] = {}
+        for _ in range(new_steps * self.cfg.updates_per_step):
+            metrics = self.sac.update(self._batch())
+            self.updates += 1
+        return {k: float(v) for k, v in metrics.items()}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "sac": self.sac.checkpoint()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.sac.load_checkpoint(state["sac"])
+
+
+class _ModelBased:
+    """The dynamics ensemble, fitted on D_env every model_train_freq env steps."""
+
+    def _init_model(self, termination: TerminationFn) -> None:
+        self.model = ProbabilisticEnsemble(self.obs_dim, self.act_dim, self.cfg.model)
+        self.model_env = ModelEnv(self.model, termination)
+
+    def _fit_model(self) -> dict[str, float]:
+        if self.epoch > self.cfg.model_train_until_epoch:
+            return {}
+        data = self.env_buffer.all()
+        return self.model.fit(data.obs.numpy(), data.act.numpy(), data.rew.numpy(),
+                              data.next_obs.numpy(), self.rng)
+
+
+class ModelBasedSACAgent(_ModelBased, SACAgent):
+    """SAC on D_env u D_model; subclasses say how rollouts fill D_model."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: AgentConfig, termination: TerminationFn,
+                 seed: int = 0):
+        super().__init__(obs_dim, act_dim, cfg, seed)
+        self._init_model(termination)
+        max_h = max(cfg.rollout_horizon[2:])
+        rounds_per_epoch = max(1, cfg.epoch_length // cfg.model_train_freq)
+        capacity = cfg.rollout_start_states * max_h * rounds_per_epoch * cfg.model_retain_epochs
+        self.model_buffer = ReplayBuffer(obs_dim, act_dim, capacity)
+
+    @property
+    def horizon(self) -> int:
+        return rollout_horizon(self.cfg.rollout_horizon, self.epoch)
+
+    def _batch(self):
+        return sample_mixed(self.env_buffer, self.model_buffer, self.cfg.sac.batch_size,
+                            self.cfg.real_ratio, self.rng)
+
+    @abstractmethod
+    def _rollout(self, start_obs: torch.Tensor) -> tuple[Rollout, dict[str, float]]:
+        """Model transitions from start states [N, o] (MBPO and MoPAC differ only here)."""
+
+    def _train(self, new_steps: int, model_rounds: int) -> dict[str, float]:
+        metrics: dict[str, float] = {}
+        if model_rounds:
+            metrics.update(self._fit_model())
+        for _ in range(model_rounds):
+            start = self.env_buffer.sample(self.cfg.rollout_start_states, self.rng).obs
+            rollout, stats = self._rollout(start)
+            self.model_buffer.add(*rollout.numpy())
+            metrics.update(stats, **{"rollout/transitions": float(len(rollout)),
+                                     "rollout/horizon": float(self.horizon)})
+        return {**metrics, **super()._train(new_steps, 0)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "model": self.model.checkpoint(),
+                "model_buffer": self.model_buffer.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.model.load_checkpoint(state["model"])
+        self.model_buffer.load_state_dict(state["model_buffer"])
+
+
+class MBPOAgent(ModelBasedSACAgent):
+    """Branched policy rollouts of the scheduled horizon."""
+
+    def _rollout(self, start_obs: torch.Tensor) -> tuple[Rollout, dict[str, float]]:
+        return policy_rollout(self.model_env, self.sac.policy, start_obs, self.horizon), {}
+
+
+class MoPACAgent(ModelBasedSACAgent):
+    """Model predictive rollouts with the target value network as terminal value."""
+
+    def _rollout(self, start_obs: torch.Tensor) -> tuple[Rollout, dict[str, float]]:
+        return model_predictive_rollouts(self.model_env, self.sac.policy, self.sac.terminal_value,
+                                         start_obs, self.horizon, self.cfg.sac.gamma,
+                                         self.cfg.mpr)
+
+
+class MBRLAgent(_ModelBased, Agent):
+    """MPPI on the learned model, planning horizon annealed by rollout_horizon."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: AgentConfig, termination: TerminationFn,
+                 seed: int = 0):
+        super().__init__(obs_dim, act_dim, cfg, seed)
+        self._init_model(termination)
+        self.planner = MPPIPlanner(self.model_env, act_dim, cfg.sac.gamma, cfg.mppi)
+
+    def reset(self) -> None:
+        self.planner.reset()
+
+    def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        return self.planner.act(obs, rollout_horizon(self.cfg.rollout_horizon, self.epoch))
+
+    def _train(self, new_steps: int, model_rounds: int) -> dict[str, float]:
+        return self._fit_model() if model_rounds else {}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "model": self.model.checkpoint(),
+                "plan": self.planner.plan.clone()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.model.load_checkpoint(state["model"])
+        self.planner.plan = state["plan"]
+
+
+def make_agent(obs_dim: int, act_dim: int, cfg: AgentConfig, termination: TerminationFn,
+               seed: int = 0) -> Agent:
+    """The agent of cfg.algo."""
+    if cfg.algo == "sac":
+        return SACAgent(obs_dim, act_dim, cfg, seed)
+    cls = {"mopac": MoPACAgent, "mbpo": MBPOAgent, "mbrl": MBRLAgent}[cfg.algo]
+    return cls(obs_dim, act_dim, cfg, termination, seed)

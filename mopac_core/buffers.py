@@ -1,0 +1,87 @@
+"""Replay buffers: preallocated ring buffers of transitions, sampled uniformly."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+
+class Batch(NamedTuple):
+    """A batch of transitions as float32 tensors: obs [B, o], act [B, a], rew [B],
+    next_obs [B, o], done [B] (1.0 where the transition terminated)."""
+
+    obs: torch.Tensor
+    act: torch.Tensor
+    rew: torch.Tensor
+    next_obs: torch.Tensor
+    done: torch.Tensor
+
+
+class ReplayBuffer:
+    """Ring buffer of (s, a, r, s', terminated); the oldest transitions are overwritten first."""
+
+    FIELDS = ("obs", "act", "rew", "next_obs", "done")
+
+    def __init__(self, obs_dim: int, act_dim: int, capacity: int):
+        self.capacity = int(capacity)
+        self.obs = np.zeros((capacity, obs_dim), np.float32)
+        self.act = np.zeros((capacity, act_dim), np.float32)
+        self.rew = np.zeros(capacity, np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
+        self.done = np.zeros(capacity, np.float32)
+        self.size = 0
+        self.pos = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs, act, rew, next_obs, done) -> None:
+        """Add one transition or a batch (leading dimension N)."""
+        obs = np.asarray(obs, np.float32)
+        if obs.ndim == 1:
+            obs, act, next_obs = obs[None], np.asarray(act)[None], np.asarray(next_obs)[None]
+            rew, done = np.atleast_1d(rew), np.atleast_1d(done)
+        n = len(obs)
+        if n > self.capacity:  # keep the newest
+            obs, act, rew, next_obs, done = (x[-self.capacity:] for x in (obs, act, rew, next_obs,
+                                                                          done))
+            n = self.capacity
+        idx = (self.pos + np.arange(n)) % self.capacity
+        self.obs[idx], self.act[idx], self.rew[idx] = obs, act, rew
+        self.next_obs[idx], self.done[idx] = next_obs, done
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
+        return self.batch(rng.integers(0, self.size, batch_size))
+
+    def batch(self, idx: np.ndarray) -> Batch:
+        return Batch(*(torch.from_numpy(getattr(self, f)[idx]) for f in self.FIELDS))
+
+    def all(self) -> Batch:
+        """Every stored transition, oldest first."""
+        order = np.arange(self.size) if self.size < self.capacity else \
+            (self.pos + np.arange(self.capacity)) % self.capacity
+        return self.batch(order)
+
+    def state_dict(self) -> dict:
+        return {"size": self.size, "pos": self.pos,
+                **{f: getattr(self, f)[: self.size].copy() for f in self.FIELDS}}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.size, self.pos = int(state["size"]), int(state["pos"])
+        for f in self.FIELDS:
+            getattr(self, f)[: self.size] = state[f]
+
+
+def sample_mixed(env_buffer: ReplayBuffer, model_buffer: ReplayBuffer, batch_size: int,
+                 real_ratio: float, rng: np.random.Generator) -> Batch:
+    """A batch with round(real_ratio * batch_size) transitions from D_env, the rest from D_model."""
+    n_env = batch_size if len(model_buffer) == 0 else round(real_ratio * batch_size)
+    env = env_buffer.sample(n_env, rng)
+    if n_env == batch_size:
+        return env
+    model = model_buffer.sample(batch_size - n_env, rng)
+    return Batch(*(torch.cat([a, b]) for a, b in zip(env, model)))

@@ -1,0 +1,116 @@
+"""Hyperparameters: one dataclass per agent, defaults from the original MoPAC/MBPO settings,
+and per-environment presets (REFERENCE.md, sections 1 and 3)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from mopac_core.ensemble import EnsembleConfig
+from mopac_core.mppi import MPPIConfig
+from mopac_core.mpr import MPRConfig
+from mopac_core.sac import SACConfig
+
+ALGOS = ("mopac", "mbpo", "sac", "mbrl")
+
+
+@dataclass
+class AgentConfig:
+    algo: str = "mopac"
+    """one of mopac, mbpo, sac, mbrl"""
+    sac: SACConfig = field(default_factory=SACConfig)
+    """SAC networks and losses (mopac, mbpo, sac)"""
+    model: EnsembleConfig = field(default_factory=EnsembleConfig)
+    """dynamics ensemble (mopac, mbpo, mbrl)"""
+    mpr: MPRConfig = field(default_factory=MPRConfig)
+    """model predictive rollouts (mopac)"""
+    mppi: MPPIConfig = field(default_factory=MPPIConfig)
+    """MPPI planner (mbrl)"""
+    random_steps: int = 5000
+    """env steps with uniformly random actions before any training"""
+    updates_per_step: int = 20
+    """G, SAC gradient steps per env step"""
+    real_ratio: float = 0.8
+    """share of each SAC batch drawn from D_env (the rest from D_model)"""
+    model_train_freq: int = 250
+    """env steps between model fits; one round of rollouts follows each fit"""
+    rollout_start_states: int = 10_000
+    """start states sampled from D_env per rollout round"""
+    rollout_horizon: tuple[int, int, int, int] = (1, 1, 5, 5)
+    """(epoch_a, epoch_b, H_a, H_b): horizon H_a until epoch_a, linear to H_b at epoch_b"""
+    model_retain_epochs: int = 1
+    """D_model keeps the rollouts of this many epochs"""
+    model_train_until_epoch: int = 1_000_000
+    """stop refitting the model after this epoch (70 in the original release)"""
+    epoch_length: int = 1000
+    """env steps per epoch (horizon schedules count epochs)"""
+    env_buffer_size: int = 1_000_000
+    """capacity of D_env"""
+
+
+def rollout_horizon(schedule: tuple[int, int, int, int], epoch: int) -> int:
+    """Horizon of the linear schedule (epoch_a, epoch_b, H_a, H_b) at `epoch`."""
+    ea, eb, ha, hb = schedule
+    if epoch <= ea or eb <= ea:
+        return ha if epoch <= ea else hb
+    frac = min(1.0, (epoch - ea) / (eb - ea))
+    return round(ha + frac * (hb - ha))
+
+
+# Per-task settings. MBPO's target entropies and rollout schedules; MoPAC's real_ratio;
+# the robot tasks use the paper's 50-step episodes, 5 per epoch, MPR horizons 2 -> 5.
+_TASKS: dict[str, dict[str, Any]] = {
+    "Hopper": {"target_entropy": -1.0, "mbpo_horizon": (20, 100, 1, 15)},
+    "Walker2d": {"target_entropy": -3.0, "mbpo_horizon": (20, 100, 1, 1)},
+    "HalfCheetah": {"target_entropy": -3.0, "mbpo_horizon": (20, 100, 1, 1),
+                    "updates_per_step": 40, "mopac_real_ratio": 0.2},
+    "Ant": {"target_entropy": -4.0, "mbpo_horizon": (20, 100, 1, 25)},
+    "InvertedPendulum": {"target_entropy": -0.05, "mbpo_horizon": (1, 1, 1, 1),
+                         "updates_per_step": 10, "random_steps": 500, "epoch_length": 250,
+                         "mopac_horizon": (1, 1, 5, 5)},
+    "OpenHand": {"target_entropy": -4.0, "mbpo_horizon": (1, 1, 1, 1), "random_steps": 250,
+                 "epoch_length": 250, "mopac_horizon": (0, 10, 2, 5)},
+}
+
+
+def preset(env_id: str, algo: str, **overrides: Any) -> AgentConfig:
+    """The AgentConfig for `algo` on a Gymnasium id (e.g. `Hopper-v5`, `OpenHandValve-v0`);
+    `overrides` set top-level fields afterwards."""
+    if algo not in ALGOS:
+        raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
+    name = env_id.split(":")[-1].split("-")[0]
+    task = next((t for key, t in _TASKS.items() if name.startswith(key)), {})
+    cfg = AgentConfig(algo=algo)
+    cfg.sac.target_entropy = task.get("target_entropy")
+    for key in ("random_steps", "epoch_length", "updates_per_step"):
+        if key in task:
+            setattr(cfg, key, task[key])
+    if algo == "mopac":
+        cfg.real_ratio = task.get("mopac_real_ratio", 0.8)
+        cfg.rollout_horizon = task.get("mopac_horizon", (1, 1, 5, 5))
+    elif algo == "mbpo":
+        cfg.real_ratio = 0.05
+        cfg.rollout_horizon = task.get("mbpo_horizon", (1, 1, 1, 1))
+        cfg.rollout_start_states = 400 * cfg.model_train_freq
+    elif algo == "sac":
+        cfg.updates_per_step = 1
+        cfg.real_ratio = 1.0
+        cfg.sac.target_entropy = None
+    elif algo == "mbrl":
+        cfg.rollout_horizon = (0, 10, 5, 15)
+    return dataclasses.replace(cfg, **overrides)
+
+
+def to_dict(cfg: AgentConfig) -> dict[str, Any]:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(data: dict[str, Any]) -> AgentConfig:
+    nested = {"sac": SACConfig, "model": EnsembleConfig, "mpr": MPRConfig, "mppi": MPPIConfig}
+    kwargs = {k: (nested[k](**_tuples(v)) if k in nested else v) for k, v in data.items()}
+    return AgentConfig(**_tuples(kwargs))
+
+
+def _tuples(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}

@@ -1,0 +1,59 @@
+"""Run logging: one CSV row and one progress line per epoch.
+
+Metric names (CSV columns) follow the paper's symbols; all are defined in docs/metrics.md.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+from typing import TextIO
+
+COLUMNS = (
+    "env_steps", "epoch", "eval/return", "eval/return_std", "train/return", "train/episodes",
+    "model/holdout_mse", "model/epochs", "sac/q_loss", "sac/v_loss", "sac/pi_loss", "sac/alpha",
+    "sac/entropy", "mpr/return", "mpr/sample_return", "mpr/improvement", "rollout/horizon",
+    "rollout/transitions", "buffer/env", "buffer/model", "time/wall", "time/sps",
+)
+
+
+class CSVLogger:
+    """Appends rows with fixed COLUMNS to `path`; missing values are left empty."""
+
+    def __init__(self, path: Path, resume_at_step: int | None = None):
+        self.path = Path(path)
+        if resume_at_step is not None and self.path.exists():
+            self._truncate_after(resume_at_step)
+        elif not self.path.exists() or resume_at_step is None:
+            with self.path.open("w", newline="") as f:
+                csv.writer(f).writerow(COLUMNS)
+
+    def _truncate_after(self, env_steps: int) -> None:
+        """Drop rows logged after the checkpoint we resume from."""
+        with self.path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+        with self.path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, COLUMNS)
+            writer.writeheader()
+            writer.writerows(r for r in rows if int(r["env_steps"]) <= env_steps)
+
+    def log(self, row: dict[str, float]) -> None:
+        with self.path.open("a", newline="") as f:
+            csv.DictWriter(f, COLUMNS, extrasaction="ignore").writerow(row)
+
+
+def progress_line(row: dict[str, float], total_steps: int, out: TextIO = sys.stdout) -> None:
+    """epoch 3 | steps 3000/25000 | eval 812.4 +- 31.0 | model mse 0.0123 | q 1.23 | 58 s"""
+    parts = [f"epoch {int(row['epoch']):3d}",
+             f"steps {int(row['env_steps'])}/{total_steps}",
+             f"eval {row.get('eval/return', float('nan')):8.1f} "
+             f"+- {row.get('eval/return_std', float('nan')):.1f}"]
+    if "model/holdout_mse" in row:
+        parts.append(f"model mse {row['model/holdout_mse']:.4g}")
+    if "sac/q_loss" in row:
+        parts.append(f"q {row['sac/q_loss']:.3g} alpha {row['sac/alpha']:.3g}")
+    if "mpr/improvement" in row:
+        parts.append(f"mpr +{row['mpr/improvement']:.3g}")
+    parts.append(f"{row['time/wall']:.0f} s ({row['time/sps']:.1f} steps/s)")
+    print(" | ".join(parts), file=out, flush=True)

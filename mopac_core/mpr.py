@@ -1,0 +1,102 @@
+"""Model predictive rollouts (MPR), Alg. 2 of the MoPAC paper, vectorised over start states and
+samples.
+
+For each start state s_0 (one random elite member f per start state):
+    for i = 1..K, t = 0..H-1:   a_t^i ~ pi(s_t^i),  u_t^i = clip(a_t^i + n_t^i, -1, 1),
+                                n_t^i ~ N(0, sigma^2),  s_{t+1}^i = f(s_t^i, u_t^i)
+    R^i   = sum_t gamma^t alive_t^i r(s_t^i, u_t^i) + gamma^H alive_H^i Vbar(s_H^i)
+    w^i   = exp((R^i - max_j R^j) / lambda) / eta                  (= exp(-(C^i - min C)/lambda))
+    a_MPR = sum_i w^i u^i                                           (weighted mean, [H, a])
+and a_MPR is replayed from s_0 through f; those transitions (up to a termination) go to D_model.
+`alive` is 0 after a sample's model state terminated: no reward and no value terminal after it.
+The weighted mean of in-bound actions is in bounds, so the stored actions are the env's actions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+
+from mopac_core.model_rollout import ModelEnv, Rollout
+from mopac_core.networks import TanhGaussianPolicy
+
+ValueFn = Callable[[torch.Tensor], torch.Tensor]
+ActFn = Callable[[int, torch.Tensor], torch.Tensor]
+
+
+@dataclass
+class MPRConfig:
+    num_samples: int = 100
+    """K, noisy action sequences per start state"""
+    noise_std: float = 0.5
+    """sigma of the exploration noise added to the policy's actions"""
+    temperature: float = 1.0
+    """lambda of the importance weights; -> 0 picks the best sample"""
+    chunk: int = 1000
+    """start states evaluated per batched pass (bounds memory: chunk * K rows)"""
+
+
+def importance_weights(returns: torch.Tensor, temperature: float) -> torch.Tensor:
+    """returns [..., K] -> weights [..., K] summing to 1 over the last axis."""
+    if temperature <= 0:
+        return torch.nn.functional.one_hot(returns.argmax(-1), returns.shape[-1]).to(returns)
+    return torch.softmax((returns - returns.amax(-1, keepdim=True)) / temperature, dim=-1)
+
+
+def discounted_return(model_env: ModelEnv, obs: torch.Tensor, members: torch.Tensor,
+                      horizon: int, gamma: float, value: ValueFn | None, act_fn: ActFn):
+    """Roll states obs [B, o] through the model for `horizon` steps with act_fn(t, s) -> [B, a],
+    masking rows after they terminate. Returns the discounted return [B] (plus the value
+    terminal if `value` is given), the executed actions [H, B, a] and the per-step
+    transitions for `Rollout.collect`."""
+    ret = torch.zeros(len(obs))
+    alive = torch.ones(len(obs), dtype=torch.bool)
+    executed, steps, discount = [], [], 1.0
+    for t in range(horizon):
+        act = act_fn(t, obs)
+        rew, next_obs, done = model_env.step(obs, act, members)
+        ret += discount * alive * rew
+        steps.append((obs, act, rew, next_obs, done, alive))
+        executed.append(act)
+        alive = alive & ~done
+        discount *= gamma
+        obs = next_obs
+    if value is not None:
+        ret += discount * alive * value(obs)
+    return ret, torch.stack(executed), steps
+
+
+@torch.no_grad()
+def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, value: ValueFn,
+                              start_obs: torch.Tensor, horizon: int, gamma: float,
+                              cfg: MPRConfig) -> tuple[Rollout, dict[str, float]]:
+    """Run MPR from every start state [N, o]; return the optimised transitions and stats
+    (`mpr/return` of the optimised sequences, `mpr/sample_return` mean over samples,
+    `mpr/improvement` their difference, `mpr/weight_max` mean of the largest weight)."""
+    k, act_dim = cfg.num_samples, policy.act_dim
+
+    def noisy_policy(t: int, obs: torch.Tensor) -> torch.Tensor:
+        act, _ = policy(obs)
+        return (act + cfg.noise_std * torch.randn_like(act)).clamp(-1.0, 1.0)
+
+    steps, stats = [], {"mpr/return": 0.0, "mpr/sample_return": 0.0, "mpr/weight_max": 0.0}
+    for s0 in start_obs.split(cfg.chunk):
+        n = len(s0)
+        members = model_env.model.random_elites(n)
+        sample_ret, executed, _ = discounted_return(
+            model_env, s0.repeat_interleave(k, 0), members.repeat_interleave(k), horizon, gamma,
+            value, noisy_policy)
+        w = importance_weights(sample_ret.view(n, k), cfg.temperature)
+        a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
+        ret, _, chunk_steps = discounted_return(model_env, s0, members, horizon, gamma, value,
+                                                lambda t, _obs, a=a_mpr: a[t])
+        steps += chunk_steps
+        stats["mpr/return"] += ret.sum().item()
+        stats["mpr/sample_return"] += sample_ret.sum().item() / k
+        stats["mpr/weight_max"] += w.amax(-1).sum().item()
+    stats = {key: v / len(start_obs) for key, v in stats.items()}
+    stats["mpr/improvement"] = stats["mpr/return"] - stats["mpr/sample_return"]
+    return Rollout.collect(steps), stats
+

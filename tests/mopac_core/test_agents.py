@@ -1,0 +1,65 @@
+"""Every agent honours the interface: warm-up, bounded actions, training that changes it."""
+
+import numpy as np
+import pytest
+import torch
+
+from mopac_core.agents import make_agent
+from mopac_core.config import ALGOS, rollout_horizon
+from mopac_core.envs import make_env
+from mopac_core.termination import termination_fn
+from tests.mopac_core.tiny import tiny_config
+
+ENV = "InvertedPendulum-v5"
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_agent_acts_in_bounds_and_trains(algo):
+    env = make_env(ENV)
+    agent = make_agent(4, 1, tiny_config(ENV, algo), termination_fn(ENV), seed=0)
+    obs, _ = env.reset(seed=0)
+    metrics = {}
+    for _ in range(160):
+        action = agent.act(obs)
+        assert action.shape == (1,) and np.all(np.abs(action) <= 1.0)
+        next_obs, r, term, trunc, _ = env.step(action)
+        agent.observe(obs, action, r, next_obs, term)
+        metrics.update(agent.train())
+        obs = next_obs if not (term or trunc) else env.reset()[0]
+    assert agent.env_steps == 160
+    if algo != "mbrl":
+        assert agent.updates == 60 and np.isfinite(metrics["sac/q_loss"])
+    if algo in ("mopac", "mbpo", "mbrl"):
+        assert np.isfinite(metrics["model/holdout_mse"])
+    if algo in ("mopac", "mbpo"):
+        assert len(agent.model_buffer) > 0
+        assert np.all(np.abs(agent.model_buffer.act[: len(agent.model_buffer)]) <= 1.0)
+    if algo == "mopac":
+        assert "mpr/improvement" in metrics
+    deterministic = [agent.act(obs, deterministic=True) for _ in range(2)]
+    if algo != "mbrl":
+        np.testing.assert_array_equal(*deterministic)
+
+
+def test_warm_up_acts_uniformly_at_random():
+    agent = make_agent(4, 2, tiny_config(ENV, "sac", random_steps=1000), termination_fn(ENV))
+    actions = np.array([agent.act(np.zeros(4)) for _ in range(2000)])
+    assert abs(actions.mean()) < 0.05 and actions.min() < -0.95 and actions.max() > 0.95
+    assert agent.train() == {}
+
+
+def test_horizon_schedule_anneals_linearly():
+    assert [rollout_horizon((0, 10, 2, 5), e) for e in (0, 5, 10, 50)] == [2, 4, 5, 5]
+    assert rollout_horizon((1, 1, 5, 5), 0) == 5
+
+
+def test_epoch_training_equals_many_step_calls_in_gradient_steps():
+    """The ROS learner trains once per epoch: train() after N observations does N * G updates."""
+    agent = make_agent(4, 1, tiny_config(ENV, "mopac"), termination_fn(ENV))
+    rng = np.random.default_rng(0)
+    for _ in range(250):
+        o = rng.normal(size=4)
+        agent.observe(o, rng.uniform(-1, 1, 1), 1.0, o + 0.01, False)
+    torch.manual_seed(0)
+    agent.train()
+    assert agent.updates == 150  # 250 observed - 100 random warm-up steps, G = 1

@@ -1,0 +1,95 @@
+"""Model predictive rollouts on a known model: the optimised sequence beats the samples."""
+
+import pytest
+import torch
+
+from mopac_core.model_rollout import ModelEnv
+from mopac_core.mpr import (
+    MPRConfig,
+    discounted_return,
+    importance_weights,
+    model_predictive_rollouts,
+)
+from tests.mopac_core.known_models import PointMass, ZeroPolicy
+
+
+def _zero_value(obs: torch.Tensor) -> torch.Tensor:
+    return torch.zeros(len(obs))
+
+
+@pytest.fixture(autouse=True)
+def _seed():
+    torch.manual_seed(0)
+
+
+def test_weights_sum_to_one_and_favour_higher_returns():
+    returns = torch.randn(50, 100) * 10
+    for lam in (0.1, 1.0, 10.0):
+        w = importance_weights(returns, lam)
+        torch.testing.assert_close(w.sum(-1), torch.ones(50))
+        assert (w >= 0).all()
+        best = returns.argmax(-1)
+        assert (w.argmax(-1) == best).all()
+
+
+def test_small_temperature_picks_the_best_sample():
+    returns = torch.tensor([[1.0, 3.0, 2.0], [-5.0, -7.0, -6.0]])
+    w = importance_weights(returns, 1e-6)
+    torch.testing.assert_close(w, torch.tensor([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]))
+
+
+def test_optimised_sequence_beats_the_mean_sample_and_stays_in_bounds():
+    model = PointMass(goal=1.0)
+    env = ModelEnv(model, model.terminated)
+    start = torch.zeros(64, 2)
+    cfg = MPRConfig(num_samples=100, noise_std=2.0, temperature=0.05)
+    rollout, stats = model_predictive_rollouts(env, ZeroPolicy(), _zero_value, start, 4, 0.99,
+                                               cfg)
+    assert stats["mpr/return"] > stats["mpr/sample_return"] + 0.5
+    assert stats["mpr/improvement"] > 0.5
+    assert len(rollout) == 64 * 4  # all H transitions of every optimised sequence are stored
+    assert rollout.act.abs().max() <= 1.0  # noise of std 2 was clipped to the env's bounds
+    # the first optimised action drives s_0 towards the goal
+    first = rollout.obs[:, 0] == 0
+    assert rollout.act[first, 0].mean() > 0.5
+
+
+def test_lambda_to_zero_reproduces_the_best_sample_return():
+    model = PointMass(goal=1.0)
+    env = ModelEnv(model, model.terminated)
+    cfg = MPRConfig(num_samples=30, noise_std=1.0, temperature=1e-8)
+    torch.manual_seed(1)
+    _, stats = model_predictive_rollouts(env, ZeroPolicy(), _zero_value, torch.zeros(1, 2), 3,
+                                         0.9, cfg)
+    torch.manual_seed(1)  # the same noise again: the samples' returns, computed directly
+    members = torch.zeros(30, dtype=torch.long)
+    ret, _, _ = discounted_return(
+        env, torch.zeros(30, 2), members, 3, 0.9, _zero_value,
+        lambda t, obs: (torch.randn(len(obs), 1)).clamp(-1, 1))
+    assert stats["mpr/return"] == pytest.approx(ret.max().item(), abs=1e-5)
+
+
+def test_terminated_samples_get_no_reward_and_no_value_after_termination():
+    model = PointMass(goal=0.0, terminal_above=0.2)
+    env = ModelEnv(model, model.terminated)
+
+    def value(obs):  # a large terminal value that must not be added to terminated samples
+        return torch.full((len(obs),), 100.0)
+
+    ones = torch.ones(3, 4, 1)  # a = 1 every step: s_0 = 0.5 > 0.2 terminates at step 0
+    ret, _, _steps = discounted_return(env, torch.zeros(4, 2), torch.zeros(4, dtype=torch.long),
+                                      3, 0.5, value, lambda t, obs: ones[t])
+    torch.testing.assert_close(ret, torch.full((4,), -0.5))  # only r_0, no later r, no V
+    zeros = torch.zeros(3, 4, 1)
+    ret, _, _ = discounted_return(env, torch.zeros(4, 2), torch.zeros(4, dtype=torch.long), 3,
+                                  0.5, value, lambda t, obs: zeros[t])
+    torch.testing.assert_close(ret, torch.full((4,), 0.125 * 100.0))  # alive: gamma^H V
+    # the optimised replay stores transitions only up to the termination
+    cfg = MPRConfig(num_samples=8, noise_std=0.01, temperature=1.0)
+
+    class Forward(ZeroPolicy):
+        def forward(self, obs, deterministic=False):
+            return torch.ones(len(obs), 1), torch.zeros(len(obs))
+
+    rollout, _ = model_predictive_rollouts(env, Forward(), value, torch.zeros(5, 2), 3, 0.5, cfg)
+    assert len(rollout) == 5 and bool(rollout.done.all())
