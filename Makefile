@@ -40,8 +40,10 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 
+BENCH ?= $(wildcard bench/bench_*.py)
+
 bench: $(STAMP)
-	$(PY) -m mopac_core bench all
+	@for script in $(BENCH); do echo "== $$script"; $(PY) $$script || exit 1; done
 
 clean:
 	rm -rf $(VENV) .pytest_cache

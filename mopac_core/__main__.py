@@ -3,29 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import ast
-import dataclasses
 import sys
-from typing import Any
 
-from mopac_core.config import ALGOS, AgentConfig, preset
-
-
-def _set_field(cfg: AgentConfig, assignment: str) -> None:
-    """Apply `a.b=value` (value as a Python literal) to the agent config."""
-    key, _, text = assignment.partition("=")
-    *path, name = key.strip().split(".")
-    target: Any = cfg
-    for part in path:
-        target = getattr(target, part)
-    if not dataclasses.is_dataclass(target) or name not in {
-            f.name for f in dataclasses.fields(target)}:
-        raise SystemExit(f"--set {key}: no such agent setting")
-    try:
-        value = ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        value = text
-    setattr(target, name, tuple(value) if isinstance(value, list) else value)
+from mopac_core.config import ALGOS, apply_override, preset
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,7 +49,10 @@ def main(argv: list[str] | None = None) -> int:
                           out=out, eval_episodes=args.eval_episodes, threads=args.threads)
         agent_cfg = preset(args.env, args.algo)
         for assignment in args.set:
-            _set_field(agent_cfg, assignment)
+            try:
+                apply_override(agent_cfg, assignment)
+            except KeyError as err:
+                raise SystemExit(f"--set {err.args[0]}") from None
         trainer = Trainer(cfg, agent_cfg)
     print(f"training {trainer.cfg.algo} on {trainer.cfg.env} for {trainer.cfg.steps} steps "
           f"-> {trainer.out}", flush=True)

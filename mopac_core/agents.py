@@ -4,6 +4,7 @@
     agent.observe(s, a, r, s', term)   add one env transition to D_env
     agent.train()                      all training due for the env steps observed so far
     agent.state_dict() / load_state_dict(state)
+    agent.actor()                      a frozen copy of the acting policy for another thread
 
 `sac`   model-free SAC on D_env.
 `mbpo`  SAC on D_env u D_model, D_model filled with branched policy rollouts.
@@ -14,7 +15,9 @@ The environment always sees the agent's own policy (or planner): MPR only makes 
 
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -80,6 +83,12 @@ class Agent(ABC):
         """Called at the start of every episode (train or eval)."""
 
     @abstractmethod
+    def actor(self) -> Callable[[np.ndarray, bool], np.ndarray]:
+        """(obs [o], deterministic) -> action: a copy of the current policy (or planner) that
+        stays valid and consistent while this agent trains in another thread. Random warm-up
+        actions are not included: `act` adds them."""
+
+    @abstractmethod
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         """The agent's own action for obs [o]."""
 
@@ -111,6 +120,14 @@ class SACAgent(Agent):
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         return self.sac.act(obs, deterministic)
+
+    def actor(self) -> Callable[[np.ndarray, bool], np.ndarray]:
+        policy = copy.deepcopy(self.sac.policy)
+
+        @torch.no_grad()
+        def act(obs: np.ndarray, deterministic: bool) -> np.ndarray:
+            return policy(torch.as_tensor(obs, dtype=torch.float32), deterministic)[0].numpy()
+        return act
 
     def _batch(self):
         return self.env_buffer.sample(self.cfg.sac.batch_size, self.rng)
@@ -221,6 +238,12 @@ class MBRLAgent(_ModelBased, Agent):
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         return self.planner.act(obs, rollout_horizon(self.cfg.rollout_horizon, self.epoch))
+
+    def actor(self) -> Callable[[np.ndarray, bool], np.ndarray]:
+        model_env = ModelEnv(copy.deepcopy(self.model), self.model_env.terminated)
+        planner = MPPIPlanner(model_env, self.act_dim, self.cfg.sac.gamma, self.cfg.mppi)
+        horizon = rollout_horizon(self.cfg.rollout_horizon, self.epoch)
+        return lambda obs, deterministic: planner.act(np.asarray(obs, np.float32), horizon)
 
     def _train(self, new_steps: int, model_rounds: int) -> dict[str, float]:
         return self._fit_model() if model_rounds else {}

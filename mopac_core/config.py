@@ -3,6 +3,7 @@ and per-environment presets (REFERENCE.md, sections 1 and 3)."""
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
@@ -100,6 +101,25 @@ def preset(env_id: str, algo: str, **overrides: Any) -> AgentConfig:
     elif algo == "mbrl":
         cfg.rollout_horizon = (0, 10, 5, 15)
     return dataclasses.replace(cfg, **overrides)
+
+
+def apply_override(cfg: AgentConfig, assignment: str) -> None:
+    """Apply `a.b=value` (value as a Python literal, else a string), e.g. `mpr.num_samples=50`.
+
+    Raises KeyError for a setting that does not exist."""
+    key, _, text = assignment.partition("=")
+    *path, name = key.strip().split(".")
+    target: Any = cfg
+    for part in path:
+        target = getattr(target, part, None)
+    if not dataclasses.is_dataclass(target) or name not in {
+            f.name for f in dataclasses.fields(target)}:
+        raise KeyError(f"{key}: no such agent setting")
+    try:
+        value = ast.literal_eval(text.strip())
+    except (ValueError, SyntaxError):
+        value = text.strip()
+    setattr(target, name, tuple(value) if isinstance(value, list) else value)
 
 
 def to_dict(cfg: AgentConfig) -> dict[str, Any]:

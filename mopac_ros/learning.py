@@ -1,0 +1,243 @@
+"""The learner without ROS: a mopac_core agent fed with `/mopac/transition` segments, a thread-safe
+acting policy, episode bookkeeping, CSV log and checkpoints in a run folder.
+
+The learner node wraps it with topics; offline training (`mopac_ros.offline`) feeds it
+transitions read back from MCAP. Both leave the same checkpoint, so either can resume the other.
+
+Threads: `act` may be called from one thread while `train` runs in another; acting uses a copy
+of the policy taken after each training call, so it never waits for training. `observe`, `train`
+and `save` share one lock.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mopac_core import checkpoint
+from mopac_core.agents import Agent, make_agent
+from mopac_core.config import AgentConfig, apply_override, from_dict, preset, to_dict
+from mopac_core.logger import CSVLogger, progress_line
+from mopac_core.termination import termination_fn
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class LearnerConfig:
+    algo: str = "mopac"
+    """mopac, mbpo, sac or mbrl"""
+    task: str = "OpenHandValve-v0"
+    """Gymnasium id of the matching simulated task: picks the preset and, by default, the sizes"""
+    obs_dim: int = 0
+    """observation size; 0 = from the task's Gymnasium env"""
+    act_dim: int = 0
+    """action size; 0 = from the task's Gymnasium env"""
+    seed: int = 0
+    run_dir: str = "runs/learner"
+    """checkpoint.pt, progress.csv, config.json"""
+    overrides: list[str] = field(default_factory=list)
+    """agent settings as `key=value` (dotted, like `--set` of `python -m mopac_core train`)"""
+    learn_from_evaluation: bool = False
+    """also add transitions of deterministic evaluation episodes to D_env"""
+    epochs: int = 0
+    """`done` becomes true after this many logged evaluations; 0 = never"""
+    threads: int = 1
+    """torch intra-op threads"""
+
+
+def task_dims(task: str) -> tuple[int, int]:
+    """(obs_dim, act_dim) of a Gymnasium id."""
+    from mopac_core.envs import make_env
+
+    env = make_env(task)
+    try:
+        return env.observation_space.shape[0], env.action_space.shape[0]
+    finally:
+        env.close()
+
+
+class Learner:
+    """Agent + run folder. See the module docstring for the threading contract."""
+
+    def __init__(self, cfg: LearnerConfig, agent_cfg: AgentConfig | None = None,
+                 quiet: bool = False):
+        self.cfg, self.quiet = cfg, quiet
+        torch.set_num_threads(cfg.threads)
+        if agent_cfg is None:
+            agent_cfg = preset(cfg.task, cfg.algo)
+            for assignment in cfg.overrides:
+                apply_override(agent_cfg, assignment)
+        self.agent_cfg = agent_cfg
+        if not (cfg.obs_dim and cfg.act_dim):
+            cfg.obs_dim, cfg.act_dim = task_dims(cfg.task)
+        self.agent: Agent = make_agent(cfg.obs_dim, cfg.act_dim, agent_cfg,
+                                       termination_fn(cfg.task), cfg.seed)
+        self.run_dir = Path(cfg.run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()  # observe / train / save
+        self._actor = self.agent.actor()
+        self.metrics: dict[str, float] = {}
+        self.rejected = 0
+        self.evaluations = 0  # logged evaluation rows
+        self._episode: tuple[int, float] | None = None  # (episode id, return so far)
+        self._train_returns: list[float] = []
+        self._eval_returns: list[float] = []
+        self._wall_offset, self._started = 0.0, time.monotonic()
+        self.logger = CSVLogger(self.run_dir / "progress.csv")
+
+    # -- acting (any thread) ------------------------------------------------------------------
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """Action in [-1, 1]^a for obs [o]: random during warm-up, else the latest policy copy."""
+        obs = np.asarray(obs, np.float32)
+        if obs.shape != (self.cfg.obs_dim,) or not np.all(np.isfinite(obs)):
+            raise ValueError(f"observation must be {self.cfg.obs_dim} finite values, "
+                             f"got shape {obs.shape}")
+        if self.agent.warming_up and not deterministic:
+            return self.agent.rng.uniform(-1.0, 1.0, self.cfg.act_dim).astype(np.float32)
+        actor = self._actor
+        return np.clip(actor(obs, deterministic), -1.0, 1.0)
+
+    # -- learning -----------------------------------------------------------------------------
+    def check(self, segments: Mapping[str, np.ndarray]) -> str | None:
+        """Why a transition cannot be learned from, or None if it can."""
+        sizes = {"obs": self.cfg.obs_dim, "next_obs": self.cfg.obs_dim,
+                 "action": self.cfg.act_dim, "reward": 1, "terminated": 1}
+        for name, size in sizes.items():
+            if name not in segments:
+                return f"missing segment {name!r}"
+            value = np.asarray(segments[name])
+            if value.size != size:
+                return f"segment {name!r} has {value.size} values, expected {size}"
+            if not np.all(np.isfinite(value)):
+                return f"segment {name!r} is not finite"
+        if np.any(np.abs(segments["action"]) > 1.0 + 1e-6):
+            return "action outside [-1, 1]"
+        return None
+
+    def observe(self, segments: Mapping[str, np.ndarray]) -> bool:
+        """Add one transition (segments of `mopac_ros.segments.TRANSITION`); False if rejected.
+
+        Evaluation transitions count toward evaluation returns and, unless
+        `learn_from_evaluation`, stay out of D_env; a transition with `valid` = 0 (the env node
+        held the hand because no action came) is only counted in the episode's return.
+        """
+        reason = self.check(segments)
+        if reason is not None:
+            self.rejected += 1
+            log.warning("transition rejected: %s", reason)
+            return False
+        value = {k: np.asarray(v, np.float64).ravel() for k, v in segments.items()}
+        evaluation = bool(value.get("evaluation", [0.0])[0])
+        valid = bool(value.get("valid", [1.0])[0])
+        with self._lock:
+            if not evaluation and self._eval_returns:
+                self._log_evaluation()
+            if valid and (self.cfg.learn_from_evaluation or not evaluation):
+                self.agent.observe(value["obs"], value["action"], float(value["reward"][0]),
+                                   value["next_obs"], bool(value["terminated"][0]))
+            self._track_episode(value, evaluation)
+        return True
+
+    def _track_episode(self, value: dict[str, np.ndarray], evaluation: bool) -> None:
+        episode = int(value.get("episode", [0])[0])
+        if self._episode is None or self._episode[0] != episode:
+            self._episode = (episode, 0.0)
+        self._episode = (episode, self._episode[1] + float(value["reward"][0]))
+        if value["terminated"][0] or value.get("truncated", [0.0])[0]:
+            (self._eval_returns if evaluation else self._train_returns).append(self._episode[1])
+            self._episode = None
+
+    def train(self) -> dict[str, float]:
+        """All training due for the transitions observed so far; refreshes the acting copy."""
+        with self._lock:
+            if self.agent.trained_steps == self.agent.env_steps:
+                return {}
+            metrics = self.agent.train()
+            self.metrics.update(metrics)
+            self._actor = self.agent.actor()
+        return metrics
+
+    @property
+    def pending(self) -> int:
+        """Env steps observed whose training is not done yet."""
+        return self.agent.env_steps - self.agent.trained_steps
+
+    @property
+    def done(self) -> bool:
+        return bool(self.cfg.epochs) and self.evaluations >= self.cfg.epochs
+
+    def finish(self) -> None:
+        """Log a pending evaluation and checkpoint (call when the run ends)."""
+        with self._lock:
+            if self._eval_returns:
+                self._log_evaluation()
+        self.save()
+
+    def _log_evaluation(self) -> None:
+        """One CSV row and progress line per block of consecutive evaluation episodes."""
+        wall = self._wall_offset + time.monotonic() - self._started
+        agent = self.agent
+        row = {**self.metrics, "env_steps": agent.env_steps, "epoch": agent.epoch,
+               "eval/return": float(np.mean(self._eval_returns)),
+               "eval/return_std": float(np.std(self._eval_returns)),
+               "train/episodes": len(self._train_returns),
+               "buffer/env": len(agent.env_buffer), "time/wall": wall,
+               "time/sps": agent.env_steps / max(wall, 1e-9)}
+        if self._train_returns:
+            row["train/return"] = float(np.mean(self._train_returns))
+        if hasattr(agent, "model_buffer"):
+            row["buffer/model"] = len(agent.model_buffer)
+        self.logger.log(row)
+        self.evaluations += 1
+        self._eval_returns, self._train_returns = [], []
+        if not self.quiet:
+            total = self.cfg.epochs * agent.cfg.epoch_length if self.cfg.epochs else 0
+            progress_line(row, total)
+
+    # -- checkpoints --------------------------------------------------------------------------
+    def save(self) -> Path:
+        with self._lock:
+            wall = self._wall_offset + time.monotonic() - self._started
+            return checkpoint.save(self.run_dir, {
+                "learner_config": dataclasses.asdict(self.cfg),
+                "agent_config": to_dict(self.agent_cfg), "agent": self.agent.state_dict(),
+                "learner": {"metrics": self.metrics, "evaluations": self.evaluations,
+                            "episode": self._episode, "train_returns": self._train_returns,
+                            "eval_returns": self._eval_returns, "rejected": self.rejected,
+                            "wall": wall}})
+
+    @classmethod
+    def resume(cls, source: str | Path, quiet: bool = False, **changes: Any) -> Learner:
+        """The learner saved in the run folder `source`, to continue there; `changes` replace
+        config fields (e.g. `run_dir=` to continue an offline-trained learner in a new folder,
+        `epochs=`)."""
+        bundle = checkpoint.load(source)
+        if "learner_config" not in bundle:
+            raise ValueError(f"{source}: not a learner checkpoint (no learner_config)")
+        cfg = LearnerConfig(**{**bundle["learner_config"], "run_dir": str(source), **changes})
+        learner = cls(cfg, from_dict(bundle["agent_config"]), quiet)
+        learner.agent.load_state_dict(bundle["agent"])
+        state = bundle["learner"]
+        learner.metrics, learner.evaluations = state["metrics"], state["evaluations"]
+        learner._episode = state["episode"]
+        learner._train_returns, learner._eval_returns = (state["train_returns"],
+                                                         state["eval_returns"])
+        learner.rejected, learner._wall_offset = state["rejected"], state["wall"]
+        learner.logger = CSVLogger(learner.run_dir / "progress.csv",
+                                   resume_at_step=learner.agent.env_steps)
+        learner._actor = learner.agent.actor()
+        return learner
+
+    @staticmethod
+    def has_checkpoint(run_dir: str | Path) -> bool:
+        return (Path(run_dir) / checkpoint.FILENAME).exists()
