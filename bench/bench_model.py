@@ -11,6 +11,7 @@ Run: .venv/bin/python bench/bench_model.py [--threads 1 2] [--skip-mpr]
 from __future__ import annotations
 
 import argparse
+import itertools
 import time
 
 import torch
@@ -43,7 +44,7 @@ def ensemble_gflops(batch: int = 8192) -> float:
     model = ProbabilisticEnsemble(OBS, ACT)
     x = torch.randn(model.cfg.members, batch, OBS + ACT)
     dims = [OBS + ACT, *[model.cfg.hidden] * model.cfg.layers, 2 * (OBS + 1)]
-    flops = 2 * model.cfg.members * batch * sum(i * o for i, o in zip(dims, dims[1:]))
+    flops = 2 * model.cfg.members * batch * sum(i * o for i, o in itertools.pairwise(dims))
     with torch.no_grad():
         return flops / _best_of(lambda: model(x)) / 1e9
 

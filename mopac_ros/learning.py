@@ -12,6 +12,7 @@ and `save` share one lock.
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import threading
 import time
@@ -94,6 +95,9 @@ class Learner:
         self._eval_returns: list[float] = []
         self._wall_offset, self._started = 0.0, time.monotonic()
         self.logger = CSVLogger(self.run_dir / "progress.csv")
+        (self.run_dir / "config.json").write_text(json.dumps(
+            {"train": {"env": cfg.task, "algo": cfg.algo, "seed": cfg.seed, "source": "learner"},
+             "learner": dataclasses.asdict(cfg), "agent": to_dict(agent_cfg)}, indent=2))
 
     # -- acting (any thread) ------------------------------------------------------------------
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:

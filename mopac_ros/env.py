@@ -1,0 +1,347 @@
+"""Environment node: owns the control loop, builds observations, rewards and episodes.
+
+    python -m mopac_ros.env --ros-args -p scene:=valve -p use_sim_time:=true
+
+Every `dt` it publishes `/mopac/observation`, waits up to `action_timeout` for the learner's
+`/mopac/action` with the same `step`, sends the motor goals on `/hand/command`, and after `dt`
+publishes the step's `/mopac/transition`. No action in time: the hand holds its goals and the
+transition is marked `valid` = 0. Stale or non-finite sensors end the episode without a
+transition for that step. Every episode ends with a `/mopac/episode` summary; `/diagnostics`
+reports the node's health. Observation and reward come from `mopac_ros.tasks`, the code the
+Gymnasium envs run. Topic contract: DESIGN.md.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+from mopac_ros import segments
+from mopac_ros.envs import make_task
+from mopac_ros.episodes import EnvConfig, EpisodeRecord, EpisodeSchedule, SensorCache
+from mopac_ros.node_support import BackgroundExecutor, declare_config
+from mopac_ros.segments import SegmentError
+from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, ActionMap, TaskStep
+
+RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+WALL_SENSOR_TIMEOUT = 2.0
+"""Seconds of wall time without joint states after which readings count as stale, whatever the
+node's clock says (a dead sim also stops /clock)."""
+
+
+class EndEpisode(Exception):
+    """The episode cannot go on; the message is the reason."""
+
+
+class EnvNode(Node):
+    def __init__(self):
+        super().__init__("mopac_env")
+        self.cfg = declare_config(self, EnvConfig)
+        limits = SIM_MOTOR_LIMITS
+        if self.cfg.motor_lower or self.cfg.motor_upper:
+            limits = {n: (lo, hi) for n, lo, hi in
+                      zip(MOTOR_NAMES, self.cfg.motor_lower, self.cfg.motor_upper, strict=True)}
+        self.action_map = ActionMap(limits, self.cfg.action_mode, self.cfg.max_delta)
+        self.task = make_task(self.cfg.scene, self.action_map)
+        self.need_valve = self.cfg.scene in ("valve", "knob")
+        self.schedule = EpisodeSchedule(self.cfg.episodes_per_epoch, self.cfg.eval_episodes)
+        self.sensors = SensorCache()
+        self._sensor_lock = threading.Lock()
+        self._hand_wall = 0.0
+        self._estop = False
+
+        self._action_lock = threading.Lock()
+        self._action_event = threading.Event()
+        self._expected_step = -1
+        self._action: np.ndarray | None = None
+        self.step_id = 0
+        self.counts = {"missed_actions": 0, "rejected_actions": 0, "late_actions": 0,
+                       "dropped_sensor_messages": 0, "episodes": 0, "transitions": 0}
+        self.last_reason = ""
+
+        self.obs_pub = self.create_publisher(Float64MultiArray, "/mopac/observation", RELIABLE)
+        self.transition_pub = self.create_publisher(Float64MultiArray, "/mopac/transition",
+                                                    RELIABLE)
+        command_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+        self.command_pub = self.create_publisher(JointState, "/hand/command", command_qos)
+        self.episode_pub = self.create_publisher(DiagnosticStatus, "/mopac/episode", RELIABLE)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        sensors = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(JointState, "/hand/joint_states", self.on_hand,
+                                 qos_profile_sensor_data, callback_group=sensors)
+        self.create_subscription(JointState, "/valve/joint_states", self.on_valve,
+                                 qos_profile_sensor_data, callback_group=sensors)
+        self.create_subscription(PoseStamped, "/object/pose", self.on_pose,
+                                 qos_profile_sensor_data, callback_group=sensors)
+        self.create_subscription(Bool, "/object/visible", self.on_visible,
+                                 qos_profile_sensor_data, callback_group=sensors)
+        self.create_subscription(Float64MultiArray, "/mopac/action", self.on_action, RELIABLE,
+                                 callback_group=MutuallyExclusiveCallbackGroup())
+        self.create_subscription(Bool, "/estop", self.on_estop, LATCHED)
+        self.enable_client = self.create_client(SetBool, "/hand/enable")
+        self.reset_client = self.create_client(Trigger, "/crane/reset")
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.finished = threading.Event()
+
+    # -- clock --------------------------------------------------------------------------------
+    def now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def wait_clock(self, start: float, duration: float) -> None:
+        """Wait until the node's clock reaches start + duration (s). Gives up early if the
+        clock jumps back (a restarted sim) or after a wall-clock cap (a stopped /clock): the
+        staleness check then decides whether the episode can go on."""
+        cap = time.monotonic() + 10.0 * duration + WALL_SENSOR_TIMEOUT
+        while start <= self.now() < start + duration and time.monotonic() < cap and rclpy.ok():
+            time.sleep(0.001)
+
+    # -- callbacks ----------------------------------------------------------------------------
+    def _sensor_update(self, update, *args) -> None:
+        try:
+            with self._sensor_lock:
+                update(*args)
+        except ValueError as err:
+            self.counts["dropped_sensor_messages"] += 1
+            self.get_logger().warning(f"sensor message dropped: {err}", throttle_duration_sec=2.0)
+
+    def on_hand(self, msg: JointState) -> None:
+        self._sensor_update(self.sensors.update_hand, list(msg.name), msg.position, msg.velocity,
+                            msg.effort, self.now())
+        if self.sensors.hand_time is not None:
+            self._hand_wall = time.monotonic()
+
+    def on_valve(self, msg: JointState) -> None:
+        self._sensor_update(self.sensors.update_valve, list(msg.name), msg.position,
+                            msg.velocity, self.now())
+
+    def on_pose(self, msg: PoseStamped) -> None:
+        p, q = msg.pose.position, msg.pose.orientation
+        self._sensor_update(self.sensors.update_object, [p.x, p.y, p.z], [q.w, q.x, q.y, q.z],
+                            self.now())
+
+    def on_visible(self, msg: Bool) -> None:
+        self._sensor_update(self.sensors.update_visible, msg.data)
+
+    def on_estop(self, msg: Bool) -> None:
+        self._estop = bool(msg.data)
+        if self._estop:
+            self.get_logger().warning("e-stop: episodes paused until /estop is false")
+
+    def on_action(self, msg: Float64MultiArray) -> None:
+        try:
+            parts = segments.from_msg(msg, segments.ACTION, {"action": 4, "step": 1})
+        except SegmentError as err:
+            self.counts["rejected_actions"] += 1
+            self.get_logger().warning(f"action rejected: {err}", throttle_duration_sec=2.0)
+            return
+        with self._action_lock:
+            if int(parts["step"][0]) != self._expected_step:
+                self.counts["late_actions"] += 1
+                return
+            self._action = parts["action"].copy()
+            self._action_event.set()
+
+    # -- the control loop ---------------------------------------------------------------------
+    def run(self) -> None:
+        """Episodes until `episodes` are done or the node shuts down."""
+        self.wait_for_sensors()
+        self.wait_for_learner()
+        self.enable_hand()
+        episode = 0
+        while rclpy.ok() and (not self.cfg.episodes or episode < self.cfg.episodes):
+            self.run_episode(episode)
+            episode += 1
+        self.finished.set()
+
+    def wait_for_sensors(self) -> None:
+        """Block until readings are fresh; complain after `startup_timeout`."""
+        deadline = time.monotonic() + self.cfg.startup_timeout
+        while rclpy.ok() and (reason := self.stale()):
+            if time.monotonic() > deadline:
+                self.get_logger().error(f"waiting for sensors: {reason}",
+                                        throttle_duration_sec=10.0)
+            time.sleep(0.05)
+
+    def wait_for_learner(self) -> None:
+        """Start no episode before someone answers observations (a restarted learner later
+        is fine: its missed steps are marked invalid)."""
+        logged = False
+        while rclpy.ok() and not (self.obs_pub.get_subscription_count()
+                                  and self.count_publishers("/mopac/action")):
+            if not logged:
+                self.get_logger().info("waiting for a learner on /mopac/observation")
+                logged = True
+            time.sleep(0.05)
+
+    def enable_hand(self) -> None:
+        if not self.enable_client.wait_for_service(timeout_sec=10.0):
+            self.get_logger().warning("/hand/enable not available; assuming torque is on")
+            return
+        future = self.enable_client.call_async(SetBool.Request(data=True))
+        deadline = time.monotonic() + 10.0
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        result = future.result() if future.done() else None
+        if result is None or not result.success:
+            self.get_logger().error(f"/hand/enable failed: {result and result.message}")
+
+    def stale(self) -> str:
+        with self._sensor_lock:
+            reason = self.sensors.stale(self.now(), self.cfg.sensor_timeout, self.need_valve)
+        if not reason and time.monotonic() - self._hand_wall > WALL_SENSOR_TIMEOUT:
+            reason = "joint states stopped (wall clock)"
+        return reason
+
+    def reading(self):
+        reason = self.stale()
+        if reason:
+            raise EndEpisode(reason)
+        with self._sensor_lock:
+            return self.sensors.reading(self.now())
+
+    def command(self, goals: np.ndarray) -> None:
+        msg = JointState(name=list(MOTOR_NAMES), position=[float(g) for g in goals])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.command_pub.publish(msg)
+
+    def wait_for_action(self, step: int, deadline: float) -> np.ndarray | None:
+        wall_cap = time.monotonic() + 10.0 * self.cfg.action_timeout + 1.0
+        while rclpy.ok():
+            if self._action_event.wait(0.001):
+                with self._action_lock:
+                    return self._action
+            if self.now() >= deadline or time.monotonic() > wall_cap:
+                return None
+        return None
+
+    def reset_object(self) -> None:
+        if not self.reset_client.wait_for_service(timeout_sec=5.0):
+            raise EndEpisode("reset failed: /crane/reset not available")
+        future = self.reset_client.call_async(Trigger.Request())
+        deadline = time.monotonic() + self.cfg.reset_timeout
+        while not future.done() and time.monotonic() < deadline and rclpy.ok():
+            time.sleep(0.01)
+        result = future.result() if future.done() else None
+        if result is None or not result.success:
+            raise EndEpisode(f"reset failed: {result.message if result else 'timeout'}")
+
+    def run_episode(self, episode: int) -> None:
+        evaluation = self.schedule.is_evaluation(episode)
+        record = EpisodeRecord(episode, evaluation)
+        goals = np.asarray(self.cfg.home_pose, dtype=float)
+        try:
+            while self._estop and rclpy.ok():
+                time.sleep(0.05)
+            self.wait_for_sensors()
+            self.command(goals)
+            self.wait_clock(self.now(), self.cfg.home_time)
+            if self.cfg.reset_object:
+                self.reset_object()
+            try:
+                obs = self.task.reset(self.reading())
+            except ValueError as err:
+                raise EndEpisode(str(err)) from None
+            for t in range(self.cfg.episode_steps):
+                obs, goals, result = self.step(obs, goals, episode, evaluation, t, record)
+                if result.terminated:
+                    raise EndEpisode(result.reason or "terminated")
+                if self._estop:
+                    raise EndEpisode("e-stop")
+            record.end_reason = "time limit"
+        except EndEpisode as end:
+            record.end_reason = str(end)
+        self.command(goals)  # hold where the episode ended
+        self.finish_episode(record)
+
+    def step(self, obs: np.ndarray, goals: np.ndarray, episode: int, evaluation: bool, t: int,
+             record: EpisodeRecord) -> tuple[np.ndarray, np.ndarray, TaskStep]:
+        start = self.now()
+        step = self.step_id
+        self.step_id += 1
+        with self._action_lock:
+            self._expected_step, self._action = step, None
+            self._action_event.clear()
+        self.obs_pub.publish(segments.to_msg(segments.pack(
+            {"obs": obs, "step": step, "episode": episode, "evaluation": float(evaluation)})))
+        action = self.wait_for_action(step, start + self.cfg.action_timeout)
+        valid = action is not None
+        if valid:
+            goals = self.action_map.goals(action, goals)
+            action = np.clip(action, -1.0, 1.0)  # what was executed (the map clips too)
+        else:
+            self.counts["missed_actions"] += 1
+            action = np.zeros(len(MOTOR_NAMES))
+        self.command(goals)
+        self.wait_clock(start, self.cfg.dt)
+        try:
+            result = self.task.step(self.reading())
+        except ValueError as err:
+            raise EndEpisode(str(err)) from None
+        truncated = t == self.cfg.episode_steps - 1 and not result.terminated
+        self.transition_pub.publish(segments.to_msg(segments.pack({
+            "obs": obs, "action": action, "reward": result.reward,
+            "next_obs": result.observation, "terminated": float(result.terminated),
+            "truncated": float(truncated), "step": step, "episode": episode,
+            "evaluation": float(evaluation), "valid": float(valid)})))
+        self.counts["transitions"] += 1
+        record.add(result.reward, valid)
+        return result.observation, goals, result
+
+    def finish_episode(self, record: EpisodeRecord) -> None:
+        self.counts["episodes"] += 1
+        self.last_reason = record.end_reason
+        status = DiagnosticStatus(name="mopac_env: episode", hardware_id=self.cfg.scene,
+                                  message=record.end_reason,
+                                  values=[KeyValue(key=k, value=v)
+                                          for k, v in record.summary().items()])
+        self.episode_pub.publish(status)
+        kind = "eval" if record.evaluation else "train"
+        log = self.get_logger().info if record.steps else self.get_logger().warning
+        log(f"episode {record.episode} ({kind}): return {record.episode_return:.3f}, "
+            f"{record.steps} steps ({record.missed_actions} without action), "
+            f"{record.end_reason}")
+
+    def publish_diagnostics(self) -> None:
+        reason = self.stale()
+        level = DiagnosticStatus.WARN if reason or self._estop else DiagnosticStatus.OK
+        status = DiagnosticStatus(
+            level=level, name="mopac_env", hardware_id=self.cfg.scene,
+            message=reason or ("e-stop" if self._estop else "running"),
+            values=[KeyValue(key=k, value=str(v)) for k, v in
+                    {**self.counts, "step": self.step_id, "last_end_reason": self.last_reason,
+                     "clipped_actions": self.action_map.clipped}.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = EnvNode()
+    executor = BackgroundExecutor(node)
+    try:
+        node.run()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:  # the driver's command watchdog holds the hand once commands stop
+        executor.stop()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,174 @@
+"""What the environment node decides without ROS: which episodes evaluate, the latest sensor
+values and whether they are fresh, and the per-episode bookkeeping behind `/mopac/episode`.
+
+Times are seconds on the node's clock (sim time under `use_sim_time`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mopac_ros.tasks import MOTOR_NAMES, SensorReading
+
+
+@dataclass
+class EnvConfig:
+    """Parameters of the environment node (each one a ROS parameter of the same name)."""
+
+    scene: str = "valve"
+    """task: valve (penta-valve rotation), knob (round knob) or gaiting (finger gaiting)"""
+    dt: float = 0.2
+    """control period (s): one action per dt"""
+    action_timeout: float = 0.1
+    """longest wait (s) for the learner's action; after it the hand holds still"""
+    episode_steps: int = 50
+    """actions per episode"""
+    episodes_per_epoch: int = 5
+    """training episodes between evaluation blocks"""
+    eval_episodes: int = 1
+    """deterministic evaluation episodes after every epoch (0 = none)"""
+    episodes: int = 0
+    """stop after this many episodes (0 = run until shut down)"""
+    action_mode: str = "absolute"
+    """absolute: an action spans each motor's range; relative: moves the goal by max_delta"""
+    max_delta: float = 0.3
+    """largest goal change per step in relative mode (rad)"""
+    motor_lower: list[float] = field(default_factory=list)
+    """goal limits (rad) in joint order twist, pair, finger, thumb; empty = the sim's limits"""
+    motor_upper: list[float] = field(default_factory=list)
+    home_pose: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    """goals (rad) held between episodes"""
+    home_time: float = 1.0
+    """time (s) at the home pose before an episode"""
+    sensor_timeout: float = 0.5
+    """joint states older than this (s) end the episode"""
+    reset_object: bool = False
+    """call /crane/reset before an episode (finger gaiting)"""
+    reset_timeout: float = 60.0
+    """longest wait (s, wall clock) for /crane/reset"""
+    startup_timeout: float = 60.0
+    """longest wait (s, wall clock) for the first sensor readings"""
+
+
+@dataclass(frozen=True)
+class EpisodeSchedule:
+    """Episodes 0, 1, ... in cycles of `episodes_per_epoch` training and `eval_episodes`
+    evaluation episodes."""
+
+    episodes_per_epoch: int = 5
+    eval_episodes: int = 1
+
+    def is_evaluation(self, episode: int) -> bool:
+        cycle = self.episodes_per_epoch + self.eval_episodes
+        return self.eval_episodes > 0 and episode % cycle >= self.episodes_per_epoch
+
+
+@dataclass
+class EpisodeRecord:
+    """Running totals of one episode; `summary()` is the key/values of `/mopac/episode`."""
+
+    episode: int
+    evaluation: bool
+    steps: int = 0
+    episode_return: float = 0.0
+    missed_actions: int = 0
+    end_reason: str = ""
+
+    def add(self, reward: float, valid: bool) -> None:
+        self.steps += 1
+        self.episode_return += reward
+        self.missed_actions += 0 if valid else 1
+
+    def summary(self) -> dict[str, str]:
+        return {"episode": str(self.episode), "return": f"{self.episode_return:.6g}",
+                "length": str(self.steps), "evaluation": str(self.evaluation).lower(),
+                "missed_actions": str(self.missed_actions), "end_reason": self.end_reason}
+
+
+class SensorCache:
+    """Latest motor, valve and object readings with their times; builds a `SensorReading`.
+
+    Updates with missing joint names or non-finite values raise ValueError (the node logs and
+    drops the message); the previous values stay.
+    """
+
+    def __init__(self, motor_names: Sequence[str] = MOTOR_NAMES):
+        self.motor_names = tuple(motor_names)
+        n = len(self.motor_names)
+        self.position, self.velocity, self.effort = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.valve_angle = self.valve_velocity = 0.0
+        self.object_position, self.object_quaternion = np.zeros(3), np.array([1.0, 0, 0, 0])
+        self.object_visible = False
+        self.hand_time: float | None = None
+        self.valve_time: float | None = None
+        self.object_time: float | None = None
+
+    @staticmethod
+    def _by_name(names: Sequence[str], values: Sequence[float], wanted: Sequence[str],
+                 what: str, required: bool) -> np.ndarray | None:
+        if len(values) == 0 and not required:
+            return None
+        if len(values) != len(names):
+            raise ValueError(f"{what}: {len(values)} values for {len(names)} names")
+        index = {name: i for i, name in enumerate(names)}
+        missing = [w for w in wanted if w not in index]
+        if missing:
+            raise ValueError(f"{what}: missing joint(s) {missing}")
+        out = np.array([values[index[w]] for w in wanted], dtype=float)
+        if not np.all(np.isfinite(out)):
+            raise ValueError(f"{what}: non-finite value {out}")
+        return out
+
+    def update_hand(self, names: Sequence[str], position: Sequence[float],
+                    velocity: Sequence[float], effort: Sequence[float], stamp: float) -> None:
+        pos = self._by_name(names, position, self.motor_names, "hand position", True)
+        vel = self._by_name(names, velocity, self.motor_names, "hand velocity", False)
+        eff = self._by_name(names, effort, self.motor_names, "hand effort", False)
+        self.position = pos
+        self.velocity = vel if vel is not None else np.zeros_like(pos)
+        self.effort = eff if eff is not None else np.zeros_like(pos)
+        self.hand_time = stamp
+
+    def update_valve(self, names: Sequence[str], position: Sequence[float],
+                     velocity: Sequence[float], stamp: float) -> None:
+        angle = self._by_name(names, position, ("valve",), "valve position", True)
+        speed = self._by_name(names, velocity, ("valve",), "valve velocity", False)
+        self.valve_angle = float(angle[0])
+        self.valve_velocity = float(speed[0]) if speed is not None else 0.0
+        self.valve_time = stamp
+
+    def update_object(self, position: Sequence[float], quaternion: Sequence[float],
+                      stamp: float) -> None:
+        pos, quat = np.asarray(position, float), np.asarray(quaternion, float)
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+            raise ValueError(f"object pose is not finite: {pos}, {quat}")
+        norm = np.linalg.norm(quat)
+        if not 0.5 < norm < 1.5:
+            raise ValueError(f"object orientation is not a unit quaternion (norm {norm:.3g})")
+        self.object_position, self.object_quaternion = pos, quat / norm
+        self.object_time = stamp
+
+    def update_visible(self, visible: bool) -> None:
+        self.object_visible = bool(visible)
+
+    def stale(self, now: float, timeout: float, need_valve: bool) -> str:
+        """Why the readings cannot be used at `now`, or '' if they can."""
+        if self.hand_time is None:
+            return "no joint states yet"
+        if now - self.hand_time > timeout:
+            return f"joint states stopped ({now - self.hand_time:.2f} s old)"
+        if need_valve and self.valve_time is None:
+            return "no valve readings yet"
+        if need_valve and now - self.valve_time > timeout:
+            return f"valve readings stopped ({now - self.valve_time:.2f} s old)"
+        return ""
+
+    def reading(self, now: float) -> SensorReading:
+        return SensorReading(
+            time=now, motor_position=self.position.copy(), motor_velocity=self.velocity.copy(),
+            motor_effort=self.effort.copy(), valve_angle=self.valve_angle,
+            valve_velocity=self.valve_velocity, object_position=self.object_position.copy(),
+            object_quaternion=self.object_quaternion.copy(), object_visible=self.object_visible)

@@ -1,0 +1,110 @@
+"""The environment node against the real sim node over real DDS, with this test as the learner:
+malformed, NaN and out-of-range actions never reach /hand/command; missed steps are marked;
+a stopped sim ends the episode and the node waits for it to come back."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from mopac_ros import segments
+from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS
+from tests.ros_helpers import NodeProcess, RosProbe, wait_until
+
+SIM = {"render": False, "real_time_factor": 1.0, "joint_state_rate": 50.0}
+ENV = {"use_sim_time": True, "episode_steps": 8, "eval_episodes": 0, "home_time": 0.2,
+       "action_timeout": 0.15}
+
+
+def _action(values, step) -> Float64MultiArray:
+    return segments.to_msg(segments.pack({"action": values, "step": step}))
+
+
+def _reply(obs_msg: Float64MultiArray) -> Float64MultiArray | None:
+    """Cycle per step: good, NaN, wrong size, unlabelled garbage, out of range, no reply."""
+    step = int(segments.from_msg(obs_msg)["step"][0])
+    kind = step % 6
+    if kind == 0:
+        return _action([0.5, -0.5, 0.25, -0.25], step)
+    if kind == 1:
+        return _action([0.0, math.nan, 0.0, 0.0], step)
+    if kind == 2:
+        return _action([0.1, 0.1, 0.1], step)
+    if kind == 3:
+        msg = Float64MultiArray(data=[1.0, 2.0, 3.0, 4.0, float(step)])
+        msg.layout.dim.append(MultiArrayDimension(label="action", size=9, stride=9))
+        return msg
+    if kind == 4:
+        return _action([5.0, -7.0, 1e6, -1e6], step)
+    return None
+
+
+@pytest.fixture
+def graph(ros_domain_id):
+    with RosProbe(ros_domain_id) as probe:
+        commands = probe.collect("/hand/command", JointState)
+        transitions = probe.collect("/mopac/transition", Float64MultiArray, 100)
+        episodes = probe.collect("/mopac/episode", DiagnosticStatus, 100)
+        action_pub = probe.node.create_publisher(Float64MultiArray, "/mopac/action", 100)
+
+        def on_obs(msg):
+            reply = _reply(msg)
+            if reply is not None:
+                action_pub.publish(reply)
+
+        probe.node.create_subscription(Float64MultiArray, "/mopac/observation", on_obs, 100)
+        sim = NodeProcess("mopac_ros.sim", ros_domain_id, SIM)
+        env = NodeProcess("mopac_ros.env", ros_domain_id, {**ENV, "episodes": 0})
+        try:
+            yield SimpleNamespace(sim=sim, env=env, commands=commands,
+                                  transitions=transitions, episodes=episodes)
+        finally:
+            env.stop()
+            sim.stop()
+
+
+def test_bad_actions_never_reach_the_hand_and_missed_steps_are_marked(graph):
+    env, commands, transitions, episodes = graph.env, graph.commands, graph.transitions, \
+        graph.episodes
+    wait_until(lambda: len(episodes) >= 2, 240, what=f"two episodes\n{env.output()}")
+    low = np.array([SIM_MOTOR_LIMITS[n][0] for n in MOTOR_NAMES])
+    high = np.array([SIM_MOTOR_LIMITS[n][1] for n in MOTOR_NAMES])
+    for cmd in list(commands):
+        goals = np.array(cmd.position)
+        assert list(cmd.name) == list(MOTOR_NAMES)
+        assert np.all(np.isfinite(goals)) and np.all(goals >= low - 1e-9)
+        assert np.all(goals <= high + 1e-9)
+    rows = [segments.from_msg(m) for m in list(transitions)]
+    assert len(rows) >= 16
+    for row in rows:
+        kind = int(row["step"][0]) % 6
+        assert row["valid"][0] == (1.0 if kind in (0, 4) else 0.0), row
+        assert np.all(np.abs(row["action"]) <= 1.0)
+        if kind == 0:
+            np.testing.assert_allclose(row["action"], [0.5, -0.5, 0.25, -0.25])
+    summary = {kv.key: kv.value for kv in episodes[0].values}
+    assert summary["length"] == "8" and summary["end_reason"] == "time limit"
+    assert int(summary["missed_actions"]) >= 4
+    assert env.alive()
+
+
+def test_a_stopped_sim_ends_the_episode_and_the_env_waits_for_it(graph, ros_domain_id):
+    env, transitions, episodes = graph.env, graph.transitions, graph.episodes
+    wait_until(lambda: len(transitions) >= 3, 180, what=f"transitions\n{env.output()}")
+    graph.sim.stop()
+    wait_until(lambda: any("stopped" in e.message for e in list(episodes)), 60,
+               what=f"an episode ended by stale sensors\n{env.output()}")
+    assert env.alive()
+    before = len(transitions)
+    restarted = NodeProcess("mopac_ros.sim", ros_domain_id, SIM)
+    try:
+        wait_until(lambda: len(transitions) >= before + 3, 180,
+                   what=f"transitions after the sim came back\n{env.output()}")
+    finally:
+        restarted.stop()
