@@ -1,1 +1,2 @@
-"""bringup."""
+"""bringup: start a node graph from a profile, supervise it, shut it down in order; echo and
+list topics. `python -m bringup --help`, docs/bringup.md."""

@@ -92,6 +92,10 @@ class EnvNode(Node):
         self.create_subscription(Float64MultiArray, "/mopac/action", self.on_action, RELIABLE,
                                  callback_group=MutuallyExclusiveCallbackGroup())
         self.create_subscription(Bool, "/estop", self.on_estop, LATCHED)
+        self.create_subscription(DiagnosticStatus, "/mopac/learner/status", self.on_learner,
+                                 10)
+        self.learner_progress: tuple[int, int] | None = None  # (env_steps, pending_steps)
+        self.learn_steps = 0  # transitions sent that the learner trains on
         self.enable_client = self.create_client(SetBool, "/hand/enable")
         self.reset_client = self.create_client(Trigger, "/crane/reset")
         self.create_timer(1.0, self.publish_diagnostics)
@@ -141,6 +145,14 @@ class EnvNode(Node):
         if self._estop:
             self.get_logger().warning("e-stop: episodes paused until /estop is false")
 
+    def on_learner(self, msg: DiagnosticStatus) -> None:
+        values = {kv.key: kv.value for kv in msg.values}
+        try:
+            self.learner_progress = (int(values["env_steps"]), int(values["pending_steps"]))
+        except (KeyError, ValueError):
+            self.get_logger().warning("learner status without env_steps/pending_steps",
+                                      throttle_duration_sec=10.0)
+
     def on_action(self, msg: Float64MultiArray) -> None:
         try:
             parts = segments.from_msg(msg, segments.ACTION, {"action": 4, "step": 1})
@@ -163,6 +175,8 @@ class EnvNode(Node):
         self.enable_hand()
         episode = 0
         while rclpy.ok() and (not self.cfg.episodes or episode < self.cfg.episodes):
+            if self.cfg.wait_for_training and self.schedule.ends_epoch(episode):
+                self.wait_for_training()
             self.run_episode(episode)
             episode += 1
         self.finished.set()
@@ -185,6 +199,24 @@ class EnvNode(Node):
             if not logged:
                 self.get_logger().info("waiting for a learner on /mopac/observation")
                 logged = True
+            time.sleep(0.05)
+
+    def wait_for_training(self) -> None:
+        """Hold until the learner reports every sent transition trained on (or a timeout)."""
+        def caught_up() -> bool:
+            progress = self.learner_progress
+            return progress is not None and progress[0] >= self.learn_steps and not progress[1]
+
+        start = time.monotonic()
+        if not caught_up():
+            self.get_logger().info(f"epoch done: waiting for the learner to train on "
+                                   f"{self.learn_steps} steps")
+        while rclpy.ok() and not caught_up():
+            if time.monotonic() - start > self.cfg.training_timeout:
+                self.get_logger().warning(f"learner not caught up after "
+                                          f"{self.cfg.training_timeout:.0f} s "
+                                          f"({self.learner_progress}); going on")
+                return
             time.sleep(0.05)
 
     def enable_hand(self) -> None:
@@ -298,6 +330,7 @@ class EnvNode(Node):
             "truncated": float(truncated), "step": step, "episode": episode,
             "evaluation": float(evaluation), "valid": float(valid)})))
         self.counts["transitions"] += 1
+        self.learn_steps += int(valid and not evaluation)
         record.add(result.reward, valid)
         return result.observation, goals, result
 

@@ -51,6 +51,11 @@ class EnvConfig:
     """longest wait (s, wall clock) for /crane/reset"""
     startup_timeout: float = 60.0
     """longest wait (s, wall clock) for the first sensor readings"""
+    wait_for_training: bool = True
+    """at the end of each epoch, hold the hand until the learner has trained on every
+    transition (the paper's robot protocol: training after each epoch)"""
+    training_timeout: float = 1800.0
+    """longest wait (s, wall clock) for the learner at an epoch end"""
 
 
 @dataclass(frozen=True)
@@ -64,6 +69,11 @@ class EpisodeSchedule:
     def is_evaluation(self, episode: int) -> bool:
         cycle = self.episodes_per_epoch + self.eval_episodes
         return self.eval_episodes > 0 and episode % cycle >= self.episodes_per_epoch
+
+    def ends_epoch(self, episode: int) -> bool:
+        """True if the training episodes of an epoch end just before `episode`."""
+        cycle = self.episodes_per_epoch + self.eval_episodes
+        return episode > 0 and episode % cycle == self.episodes_per_epoch % cycle
 
 
 @dataclass

@@ -66,6 +66,7 @@ class LearnerNode(Node):
         self.create_service(Trigger, "/mopac/save", self.on_save,
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.create_timer(1.0, self.publish_diagnostics)
+        self.create_timer(1.0, lambda: self.publish_status({}))
 
     def _make_learner(self, cfg: LearnerConfig) -> Learner:
         log = self.get_logger()
@@ -127,9 +128,7 @@ class LearnerNode(Node):
             if not self._new_data.wait(0.2):
                 continue
             self._new_data.clear()
-            metrics = self.learner.train()
-            if metrics:
-                self.publish_status(metrics)
+            self.publish_status(self.learner.train())
             if self.learner.evaluations > evaluations or self._save_requested.is_set():
                 evaluations = self.learner.evaluations
                 self._save_requested.clear()
@@ -156,10 +155,12 @@ class LearnerNode(Node):
 
     def publish_status(self, metrics: dict[str, float]) -> None:
         agent = self.learner.agent
-        values = {"epoch": agent.epoch, "env_steps": agent.env_steps, "updates": agent.updates,
-                  "evaluations": self.learner.evaluations, **metrics}
+        values = {"epoch": agent.epoch, "env_steps": agent.env_steps,
+                  "pending_steps": self.learner.pending, "updates": agent.updates,
+                  "evaluations": self.learner.evaluations, **self.learner.metrics, **metrics}
         self.status_pub.publish(DiagnosticStatus(
-            name="mopac_learner", message="training", hardware_id=self.learner.cfg.algo,
+            name="mopac_learner", message="training" if metrics else "waiting for data",
+            hardware_id=self.learner.cfg.algo,
             values=[KeyValue(key=k, value=f"{v:.6g}" if isinstance(v, float) else str(v))
                     for k, v in values.items()]))
 

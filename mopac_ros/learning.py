@@ -4,13 +4,15 @@ acting policy, episode bookkeeping, CSV log and checkpoints in a run folder.
 The learner node wraps it with topics; offline training (`mopac_ros.offline`) feeds it
 transitions read back from MCAP. Both leave the same checkpoint, so either can resume the other.
 
-Threads: `act` may be called from one thread while `train` runs in another; acting uses a copy
-of the policy taken after each training call, so it never waits for training. `observe`, `train`
-and `save` share one lock.
+Threads: `act` and `observe` may be called from other threads while `train` runs; neither waits
+for training. Acting uses a copy of the policy taken after each training call; `observe` only
+validates and queues a transition, which `train` (or `save`) moves into the agent in arrival
+order.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import logging
@@ -85,7 +87,8 @@ class Learner:
                                        termination_fn(cfg.task), cfg.seed)
         self.run_dir = Path(cfg.run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self._lock = threading.Lock()  # observe / train / save
+        self._lock = threading.Lock()  # the agent and the bookkeeping: train / save
+        self._inbox: collections.deque[dict[str, np.ndarray]] = collections.deque()
         self._actor = self.agent.actor()
         self.metrics: dict[str, float] = {}
         self.rejected = 0
@@ -140,17 +143,20 @@ class Learner:
             self.rejected += 1
             log.warning("transition rejected: %s", reason)
             return False
-        value = {k: np.asarray(v, np.float64).ravel() for k, v in segments.items()}
-        evaluation = bool(value.get("evaluation", [0.0])[0])
-        valid = bool(value.get("valid", [1.0])[0])
-        with self._lock:
+        self._inbox.append({k: np.array(v, np.float64).ravel() for k, v in segments.items()})
+        return True
+
+    def _drain(self) -> None:
+        """Move queued transitions into the agent (caller holds the lock)."""
+        while self._inbox:
+            value = self._inbox.popleft()
+            evaluation = bool(value.get("evaluation", [0.0])[0])
             if not evaluation and self._eval_returns:
                 self._log_evaluation()
-            if valid and (self.cfg.learn_from_evaluation or not evaluation):
+            if value.get("valid", [1.0])[0] and (self.cfg.learn_from_evaluation or not evaluation):
                 self.agent.observe(value["obs"], value["action"], float(value["reward"][0]),
                                    value["next_obs"], bool(value["terminated"][0]))
             self._track_episode(value, evaluation)
-        return True
 
     def _track_episode(self, value: dict[str, np.ndarray], evaluation: bool) -> None:
         episode = int(value.get("episode", [0])[0])
@@ -164,6 +170,7 @@ class Learner:
     def train(self) -> dict[str, float]:
         """All training due for the transitions observed so far; refreshes the acting copy."""
         with self._lock:
+            self._drain()
             if self.agent.trained_steps == self.agent.env_steps:
                 return {}
             metrics = self.agent.train()
@@ -173,8 +180,8 @@ class Learner:
 
     @property
     def pending(self) -> int:
-        """Env steps observed whose training is not done yet."""
-        return self.agent.env_steps - self.agent.trained_steps
+        """Transitions observed whose training is not done yet (queued ones included)."""
+        return len(self._inbox) + self.agent.env_steps - self.agent.trained_steps
 
     @property
     def done(self) -> bool:
@@ -183,6 +190,7 @@ class Learner:
     def finish(self) -> None:
         """Log a pending evaluation and checkpoint (call when the run ends)."""
         with self._lock:
+            self._drain()
             if self._eval_returns:
                 self._log_evaluation()
         self.save()
@@ -211,6 +219,7 @@ class Learner:
     # -- checkpoints --------------------------------------------------------------------------
     def save(self) -> Path:
         with self._lock:
+            self._drain()
             wall = self._wall_offset + time.monotonic() - self._started
             return checkpoint.save(self.run_dir, {
                 "learner_config": dataclasses.asdict(self.cfg),

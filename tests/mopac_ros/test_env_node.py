@@ -19,7 +19,7 @@ from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 
 SIM = {"render": False, "real_time_factor": 1.0, "joint_state_rate": 50.0}
 ENV = {"use_sim_time": True, "episode_steps": 8, "eval_episodes": 0, "home_time": 0.2,
-       "action_timeout": 0.15}
+       "action_timeout": 0.15, "wait_for_training": False}
 
 
 def _action(values, step) -> Float64MultiArray:

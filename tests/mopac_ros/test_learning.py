@@ -49,8 +49,10 @@ def test_malformed_transitions_are_rejected_and_counted(tmp_path, bad):
             "next_obs": np.zeros(4), "terminated": np.zeros(1)}
     transition = {k: v for k, v in {**good, **bad}.items() if v is not None}
     assert not learner.observe(transition)
-    assert learner.rejected == 1 and learner.agent.env_steps == 0
-    assert learner.observe(good) and learner.agent.env_steps == 1
+    assert learner.rejected == 1 and learner.pending == 0
+    assert learner.observe(good) and learner.pending == 1
+    learner.train()  # inside the warm-up: moves the transition into D_env, no updates
+    assert learner.agent.env_steps == 1
 
 
 def test_evaluation_episodes_stay_out_of_the_buffer_and_make_a_log_row(tmp_path):
@@ -59,6 +61,7 @@ def test_evaluation_episodes_stay_out_of_the_buffer_and_make_a_log_row(tmp_path)
     learner.train()
     steps = learner.agent.env_steps
     _feed(learner, 30, seed=1, evaluation=True, episode0=100)
+    learner.train()
     assert learner.agent.env_steps == steps
     assert not learner.done  # the evaluation block is logged when training resumes or at finish
     learner.finish()
@@ -68,25 +71,38 @@ def test_evaluation_episodes_stay_out_of_the_buffer_and_make_a_log_row(tmp_path)
 
 
 @pytest.mark.parametrize("algo", ["mopac", "mbrl"])
-def test_acting_works_while_training_runs_in_another_thread(tmp_path, algo):
+def test_acting_and_observing_work_while_training_runs_in_another_thread(tmp_path, algo):
     learner = _learner(tmp_path, algo=algo)
     _feed(learner, 60)
+    learner.train()  # end of the warm-up: the policy (or planner) acts from now on
+    _feed(learner, 60, seed=1, episode0=10)
     trainer = threading.Thread(target=learner.train)
     trainer.start()
     actions = [learner.act(np.zeros(4, np.float32)) for _ in range(20)]
     trainer.join()
     assert learner.pending == 0
     assert all(a.shape == (1,) and np.all(np.abs(a) <= 1) for a in actions)
+    with learner._lock:  # as if a long training call were running: nothing waits for it
+        done = threading.Event()
+
+        def act_and_observe():
+            learner.act(np.zeros(4, np.float32))
+            _feed(learner, 5, seed=2, episode0=20)
+            done.set()
+        threading.Thread(target=act_and_observe).start()
+        assert done.wait(60), "act/observe blocked while training held the agent"
+    assert learner.pending == 5
 
 
 def test_resume_continues_with_identical_state(tmp_path):
     learner = _learner(tmp_path, algo="mopac")
     _feed(learner, 60)
     learner.train()
+    _feed(learner, 7, seed=3, episode0=50)
     learner.save()
     resumed = Learner.resume(tmp_path / "run", quiet=True)
     assert resumed.agent.env_steps == learner.agent.env_steps
     obs = np.linspace(-0.1, 0.1, 4).astype(np.float32)
     np.testing.assert_array_equal(resumed.act(obs, True), learner.act(obs, True))
     moved = Learner.resume(tmp_path / "run", quiet=True, run_dir=str(tmp_path / "next"))
-    assert moved.run_dir == tmp_path / "next" and moved.agent.env_steps == 60
+    assert moved.run_dir == tmp_path / "next" and moved.agent.env_steps == 67

@@ -1,0 +1,344 @@
+"""The simulated Model Q hand, valve, apple and reset crane (MuJoCo, no ROS).
+
+`HandSim` is the hardware stand-in: servo goals in, sensor readings out (the same quantities the
+hand driver, valve encoder and tracker give on the robot), camera frames, torque on/off and the
+tether-crane reset sequence (`CraneReset`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from mopac_ros.hand_model.model import ModelRandomizer, Randomization, load_model
+from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, SensorReading
+from openhand_driver.motors import clip_goals
+
+SERVO_JOINTS = {"twist": "twist", "pair": "pair_spool", "finger": "finger_spool",
+                "thumb": "thumb_spool"}
+"""Which MJCF joint each servo drives (the spool of its tendon, or the turntable)."""
+HAND_ACTUATOR_GROUP = 1
+"""Actuator group of the four servos in the MJCF (torque off disables this group)."""
+WINCH_ACTUATOR_GROUP = 2
+"""Actuator group of the crane's winch in the MJCF."""
+OPEN_GOALS = np.zeros(4)
+"""Servo goals (rad) of the open hand with the power pair centred."""
+START_GRASP_GOALS = np.array([0.0, 0.6, 0.6, 0.6])
+"""Servo goals (rad) that hold the apple at the start of a gaiting episode."""
+CAMERA = "tag_cam"
+MAX_TAG_DISTANCE = 0.6
+"""Farthest tag (m) the camera counts as seen."""
+MAX_TAG_TILT = math.radians(70.0)
+"""Largest angle between the tag's normal and the line of sight that counts as seen."""
+CRANE_UPDATE_STEPS = 5
+"""Timesteps between updates of a running crane sequence."""
+
+
+class HandSim:
+    """One MuJoCo scene (`valve`, `knob` or `gaiting`) driven like the real hand.
+
+    Goals are clipped to `limits` (SIM_MOTOR_LIMITS) by the hand driver's own `clip_goals`, so
+    the simulated and the real hand enforce limits alike: non-finite goals, unknown names and
+    length mismatches raise ValueError and change nothing; `clipped_goals` counts commands that
+    were clipped. `rng` draws the start valve angle and sensor noise (an env may replace it).
+    """
+
+    def __init__(self, scene: str = "valve", randomization: Randomization | None = None,
+                 seed: int | None = None):
+        self.scene = scene
+        self.model = load_model(scene)
+        self.data = mujoco.MjData(self.model)
+        self.randomization = randomization or Randomization()
+        self.randomizer = ModelRandomizer(self.model, self.randomization)
+        self.rng = np.random.default_rng(seed)
+        self.limits = dict(SIM_MOTOR_LIMITS)
+        self.clipped_goals = 0
+        self.enabled = True
+        m = self.model
+        self._timestep = float(m.opt.timestep)
+        self._servo_qpos = np.array([m.joint(SERVO_JOINTS[n]).qposadr[0] for n in MOTOR_NAMES])
+        self._servo_dof = np.array([m.joint(SERVO_JOINTS[n]).dofadr[0] for n in MOTOR_NAMES])
+        self._servo_act = np.array([m.actuator(n).id for n in MOTOR_NAMES])
+        self._rest_qpos = [(m.jnt_qposadr[j], m.qpos_spring[m.jnt_qposadr[j]])
+                           for j in range(m.njnt) if m.joint(j).name.endswith("_j1")]
+        self._palm_site = m.site("crane_hole").id
+        self._tag_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tag")
+        valve = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "valve")
+        self.has_valve = valve >= 0
+        self._valve_qpos, self._valve_dof = m.jnt_qposadr[valve], m.jnt_dofadr[valve]
+        self._object_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "apple")
+        self.has_object = self._object_body >= 0
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self.crane: CraneReset | None = CraneReset(self) if self.has_object else None
+        self._start_state = self._start_grasp_state() if self.has_object else None
+        self.reset()
+
+    # --- time and stepping -------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time (s)."""
+        return float(self.data.time)
+
+    @property
+    def timestep(self) -> float:
+        """Physics timestep (s)."""
+        return self._timestep
+
+    def step(self, duration: float) -> None:
+        """Advance the physics by `duration` s (rounded to whole timesteps, at least one).
+
+        While a crane reset runs, the sequence is updated every CRANE_UPDATE_STEPS timesteps.
+        """
+        remaining = max(1, round(duration / self.timestep))
+        while remaining > 0:
+            n = min(remaining, CRANE_UPDATE_STEPS) if self.crane and self.crane.busy \
+                else remaining
+            mujoco.mj_step(self.model, self.data, nstep=n)
+            remaining -= n
+            if self.crane:
+                self.crane.update()
+
+    # --- servos ------------------------------------------------------------------------------
+    def command(self, names: list[str], positions: list[float]) -> np.ndarray:
+        """Set the goals (rad) of the servos `names` (others keep theirs); return all goals."""
+        clipped, violations = clip_goals(names, positions, self.limits)
+        if violations:
+            self.clipped_goals += 1
+        goals = dict(zip(MOTOR_NAMES, self.goals(), strict=True))
+        goals.update(zip(names, clipped, strict=True))
+        self.data.ctrl[self._servo_act] = [goals[n] for n in MOTOR_NAMES]
+        return self.goals()
+
+    def set_goals(self, goals: np.ndarray | dict[str, float]) -> np.ndarray:
+        """Set servo goals (rad) by name or in MOTOR_NAMES order; return the clipped goals."""
+        if isinstance(goals, dict):
+            return self.command(list(goals), list(goals.values()))
+        g = np.asarray(goals, dtype=float).reshape(-1)
+        if g.shape != (len(MOTOR_NAMES),):
+            raise ValueError(f"need {len(MOTOR_NAMES)} goals, got shape {g.shape}")
+        return self.command(list(MOTOR_NAMES), g.tolist())
+
+    def goals(self) -> np.ndarray:
+        """Current servo goals (rad)."""
+        return self.data.ctrl[self._servo_act].copy()
+
+    def enable(self, on: bool) -> None:
+        """Servo torque on or off (off: no servo force; finger springs back-drive the spools).
+
+        Turning torque on sets the goals to the present positions, as a servo does.
+        """
+        self.enabled = bool(on)
+        bit = 1 << HAND_ACTUATOR_GROUP
+        if not on:
+            self.model.opt.disableactuator |= bit
+            return
+        self.model.opt.disableactuator &= ~bit
+        self.set_goals(self.data.qpos[self._servo_qpos])
+
+    def restore_actuators(self, disableactuator: int) -> None:
+        """Set `model.opt.disableactuator` (servo and winch torque bits) as saved from it."""
+        self.model.opt.disableactuator = disableactuator
+        self.enabled = not disableactuator & (1 << HAND_ACTUATOR_GROUP)
+
+    # --- sensors -----------------------------------------------------------------------------
+    def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Ground-truth object position (m) and quaternion (w, x, y, z) in the palm frame."""
+        d = self.data
+        return (d.xpos[self._object_body] - d.site_xpos[self._palm_site],
+                d.xquat[self._object_body].copy())
+
+    def tag_visible(self, width: int = 640, height: int = 480, camera: str = CAMERA) -> bool:
+        """Whether the camera would see the apple's tag: its centre inside the image, within
+        MAX_TAG_DISTANCE, and facing the camera within MAX_TAG_TILT (fingers' occlusion is not
+        modelled). What fast mode reports as /object/visible."""
+        if not self.has_object:
+            return False
+        position, rotation = self.camera_pose(camera)
+        tag = self.data.site_xpos[self._tag_site]
+        in_camera = rotation.T @ (tag - position)
+        distance = float(np.linalg.norm(in_camera))
+        if in_camera[2] <= 0 or distance > MAX_TAG_DISTANCE:
+            return False
+        fx, fy, cx, cy = self.camera_intrinsics(width, height, camera)
+        u, v = cx + fx * in_camera[0] / in_camera[2], cy + fy * in_camera[1] / in_camera[2]
+        if not (0 <= u < width and 0 <= v < height):
+            return False
+        normal = self.data.site_xmat[self._tag_site].reshape(3, 3)[:, 2]  # into the card
+        return float(normal @ (tag - position)) > math.cos(MAX_TAG_TILT) * distance
+
+    def read(self, object_visible: bool | None = None) -> SensorReading:
+        """Sensor quantities now, with sensor noise if randomisation asks for it.
+
+        `object_visible` defaults to `tag_visible()`.
+        """
+        d = self.data
+        position = d.qpos[self._servo_qpos].copy()
+        velocity = d.qvel[self._servo_dof].copy()
+        effort = d.actuator_force[self._servo_act].copy()
+        valve = (float(d.qpos[self._valve_qpos]), float(d.qvel[self._valve_dof])) \
+            if self.has_valve else (0.0, 0.0)
+        reading = SensorReading(self.time, position, velocity, effort, *valve)
+        if self.has_object:
+            reading.object_position, reading.object_quaternion = self.object_pose()
+            reading.object_visible = self.tag_visible() if object_visible is None \
+                else object_visible
+        noise = self.randomization.sensor_noise
+        if noise > 0:
+            reading.motor_position += self.rng.normal(0, noise, 4)
+            reading.motor_velocity += self.rng.normal(0, 10 * noise, 4)
+            reading.motor_effort += self.rng.normal(0, 0.05 * noise, 4)
+            reading.valve_angle += float(self.rng.normal(0, noise))
+        return reading
+
+    # --- resets ------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Start state: open hand; a random valve angle; in `gaiting` the apple in the start grasp.
+
+        Redraws randomised model parameters first (a no-op with randomisation off).
+        """
+        self.randomizer.apply(self.rng)
+        self.model.opt.disableactuator = 0  # servos and winch torque on
+        self.enabled = True
+        if self.has_object:
+            mujoco.mj_setState(self.model, self.data, self._start_state, STATE_SPEC)
+            self.crane.state = "idle"
+        else:
+            self._open_hand()
+            if self.has_valve:
+                self.data.qpos[self._valve_qpos] = self.rng.uniform(0.0, 2.0 * math.pi / 5.0)
+        mujoco.mj_forward(self.model, self.data)
+
+    def _open_hand(self) -> None:
+        """The model's initial state with every finger resting on its springs."""
+        mujoco.mj_resetData(self.model, self.data)
+        for adr, rest in self._rest_qpos:
+            self.data.qpos[adr] = rest
+        mujoco.mj_forward(self.model, self.data)
+
+    def _start_grasp_state(self) -> np.ndarray:
+        """Integration state of the gaiting start (nominal model): the crane puts the apple, lying
+        below the open hand, into the start grasp once; every reset then restores this state."""
+        self._open_hand()
+        self.crane.start()
+        while self.crane.busy:
+            self.step(0.1)
+        if self.crane.state != "idle":
+            raise RuntimeError(f"no start grasp: the crane ended in {self.crane.state}")
+        state = np.empty(mujoco.mj_stateSize(self.model, STATE_SPEC))
+        mujoco.mj_getState(self.model, self.data, state, STATE_SPEC)
+        return state
+
+    # --- camera ------------------------------------------------------------------------------
+    def render(self, width: int = 640, height: int = 480, camera: str = CAMERA) -> np.ndarray:
+        """RGB frame (uint8, shape (height, width, 3)) from `camera`; needs MUJOCO_GL=egl headless.
+
+        Call from one thread only (the renderer's GL context belongs to the thread that made it).
+        """
+        renderer = self._renderers.get((width, height))
+        if renderer is None:
+            renderer = self._renderers[(width, height)] = mujoco.Renderer(self.model, height, width)
+        renderer.update_scene(self.data, camera=camera)
+        return renderer.render()
+
+    def camera_intrinsics(self, width: int = 640, height: int = 480,
+                          camera: str = CAMERA) -> tuple[float, float, float, float]:
+        """Pinhole (fx, fy, cx, cy) in pixels of the rendered `camera`."""
+        fovy = math.radians(float(self.model.camera(camera).fovy[0]))
+        f = 0.5 * height / math.tan(0.5 * fovy)
+        return f, f, 0.5 * (width - 1), 0.5 * (height - 1)
+
+    def camera_pose(self, camera: str = CAMERA) -> tuple[np.ndarray, np.ndarray]:
+        """World position (m) and OpenCV-convention rotation (x right, y down, z forward)."""
+        cam = self.data.camera(camera)
+        return cam.xpos.copy(), cam.xmat.reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
+
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+class CraneReset:
+    """The tether-crane reset as a state machine advanced by `update` after every sim step.
+
+    idle -> lifting (hand open, winch reels the apple up into the palm) -> holding (hand closes
+    to the start grasp) -> lowering (winch pays the rope out slack) -> idle when the apple sits in
+    the grasp, else fault. While busy the crane drives the hand's goals itself.
+    """
+
+    top = 0.49
+    """Winch travel (m) that draws the apple up into the palm (its top 18 mm below the hole)."""
+    lift_speed = 0.08
+    """Rope speed (m/s) while lifting."""
+    lower_speed = 0.15
+    """Rope speed (m/s) while lowering."""
+    hold_time = 1.5
+    """Time (s) the rope holds the apple while the fingers close."""
+    settle_time = 0.8
+    """Time (s) after lowering before the grasp is checked."""
+    lift_timeout = 12.0
+    """Longest lift (s) before the reset is a fault."""
+    grasp_tolerance = 0.03
+    """Largest distance (m) of the apple below the palm-held position that counts as grasped."""
+
+    def __init__(self, sim: HandSim):
+        self.sim = sim
+        self.state = "idle"
+        self._winch = sim.model.actuator("winch").id
+        self._phase_start = 0.0
+        self._held_z = 0.0
+
+    @property
+    def busy(self) -> bool:
+        return self.state in ("lifting", "holding", "lowering")
+
+    def start(self) -> None:
+        """Begin a reset (from any state but a busy one): winch and servos torque on."""
+        if self.busy:
+            return
+        self.sim.model.opt.disableactuator &= ~(1 << WINCH_ACTUATOR_GROUP)
+        self.sim.enable(True)
+        self._enter("lifting")
+
+    def abort(self) -> None:
+        """Stop now (an e-stop): winch torque off, the sequence ends in fault if it was busy."""
+        self.sim.model.opt.disableactuator |= 1 << WINCH_ACTUATOR_GROUP
+        if self.busy:
+            self._enter("fault")
+
+    def _enter(self, state: str) -> None:
+        self.state = state
+        self._phase_start = self.sim.time
+
+    def update(self) -> None:
+        """Advance the sequence to the sim's present time."""
+        if not self.busy:
+            return
+        sim, d = self.sim, self.sim.data
+        elapsed = sim.time - self._phase_start
+        winch = d.ctrl[self._winch]
+        if self.state == "lifting":
+            sim.set_goals(OPEN_GOALS)
+            d.ctrl[self._winch] = min(self.top, self.lift_speed * elapsed)
+            position, _ = sim.object_pose()
+            if winch >= self.top and np.linalg.norm(position[:2]) < 0.01 and \
+                    abs(d.qvel[sim.model.joint("winch").dofadr[0]]) < 1e-3:
+                self._held_z = position[2]
+                sim.set_goals(START_GRASP_GOALS)
+                self._enter("holding")
+            elif elapsed > self.lift_timeout:
+                self._enter("fault")
+        elif self.state == "holding":
+            if elapsed >= self.hold_time:
+                self._enter("lowering")
+        elif self.state == "lowering":
+            d.ctrl[self._winch] = max(0.0, self.top - self.lower_speed * elapsed)
+            if winch <= 0.0 and elapsed >= self.top / self.lower_speed + self.settle_time:
+                position, _ = sim.object_pose()
+                grasped = self._held_z - position[2] < self.grasp_tolerance
+                self._enter("idle" if grasped else "fault")

@@ -1,0 +1,325 @@
+"""MuJoCo sim node: stands in for the hand driver, valve encoder, camera and reset crane.
+
+    python -m mopac_ros.sim --ros-args -p scene:=gaiting -p real_time_factor:=5.0
+
+A physics thread advances `HandSim` in ticks of 1 / joint_state_rate s of sim time, publishes
+/clock, /hand/joint_states, /valve/joint_states, /sim/object_pose and the camera (or, in fast
+mode, /object/pose and /object/visible from ground truth), and paces itself to
+`real_time_factor` (0 = as fast as it goes). Topic contract: docs/simulation.md.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Bool, String
+from std_srvs.srv import SetBool, Trigger
+
+from mopac_ros.hand_model.model import Randomization
+from mopac_ros.hand_sim import HandSim
+from mopac_ros.tasks import MOTOR_NAMES, SensorReading
+
+
+def _doc(default, text: str):
+    return field(default=default, metadata={"doc": text})
+
+
+@dataclass
+class SimNodeConfig:
+    """Parameters of the sim node (each one a read-only ROS parameter of the same name)."""
+
+    scene: str = _doc("valve", "MJCF scene: valve, knob or gaiting")
+    real_time_factor: float = _doc(1.0, "sim seconds per wall second; 0 = as fast as possible")
+    joint_state_rate: float = _doc(100.0, "rate (Hz, sim time) of /clock and joint states")
+    camera_rate: float = _doc(30.0, "rate (Hz, sim time) of camera frames or object poses")
+    render: bool = _doc(True, "render /camera/image_raw; false = fast mode: /object/pose and "
+                              "/object/visible from ground truth")
+    image_width: int = _doc(640, "camera image width (px)")
+    image_height: int = _doc(480, "camera image height (px)")
+    palm_frame: str = _doc("palm", "frame_id of object poses")
+    camera_frame: str = _doc("camera", "frame_id of camera images")
+    crane_timeout: float = _doc(40.0, "longest wait (s, wall clock) of a /crane/reset call")
+    seed: int = _doc(0, "seed of the sim's random numbers (valve start angle, noise)")
+    randomize_friction: float = _doc(0.0, "relative spread of geom friction (0 = off)")
+    randomize_damping: float = _doc(0.0, "relative spread of joint damping (0 = off)")
+    randomize_valve_friction: float = _doc(0.0, "relative spread of breakaway torques (0 = off)")
+    randomize_mass: float = _doc(0.0, "relative spread of body masses (0 = off)")
+    sensor_noise: float = _doc(0.0, "std of motor/valve angle noise (rad; 0 = off)")
+
+
+def ros_time(t: float) -> Time:
+    """builtin_interfaces/Time of `t` seconds."""
+    sec = int(t)
+    return Time(sec=sec, nanosec=min(999_999_999, round((t - sec) * 1e9)))
+
+
+class SimNode(Node):
+    """The sim as a node; physics runs in its own thread, ROS callbacks in the executor."""
+
+    def __init__(self):
+        super().__init__("sim")
+        self.config = SimNodeConfig()
+        for f in fields(SimNodeConfig):
+            value = self.declare_parameter(
+                f.name, getattr(self.config, f.name),
+                ParameterDescriptor(description=f.metadata["doc"], read_only=True)).value
+            setattr(self.config, f.name, value)
+        c = self.config
+        if c.joint_state_rate <= 0 or c.camera_rate <= 0 or c.real_time_factor < 0:
+            raise ValueError("rates must be positive and real_time_factor >= 0")
+        randomization = Randomization(friction=c.randomize_friction, damping=c.randomize_damping,
+                                      valve_friction=c.randomize_valve_friction,
+                                      mass=c.randomize_mass, sensor_noise=c.sensor_noise)
+        self.sim = HandSim(c.scene, randomization, seed=c.seed)
+        self.lock = threading.Lock()
+        self.estop = False
+        self.rejected_commands = 0
+        self.ignored_commands = 0
+        self.measured_rtf = 0.0
+        self.crane_done = threading.Event()
+        self.crane_done.set()
+
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.hand_pub = self.create_publisher(JointState, "/hand/joint_states",
+                                              qos_profile_sensor_data)
+        self.valve_pub = self.create_publisher(JointState, "/valve/joint_states",
+                                               qos_profile_sensor_data)
+        self.truth_pub = self.create_publisher(PoseStamped, "/sim/object_pose", 10)
+        self.image_pub = self.create_publisher(Image, "/camera/image_raw", qos_profile_sensor_data)
+        self.info_pub = self.create_publisher(CameraInfo, "/camera/camera_info",
+                                              qos_profile_sensor_data)
+        self.pose_pub = self.create_publisher(PoseStamped, "/object/pose", 10)
+        self.visible_pub = self.create_publisher(Bool, "/object/visible", 10)
+        # every transition kept for late or slow subscribers, as the crane node does
+        self.crane_pub = self.create_publisher(String, "/crane/state",
+                                               QoSProfile(depth=10, reliability=latched.reliability,
+                                                          durability=latched.durability))
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, "/hand/command", self.on_command,
+                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(Bool, "/estop", self.on_estop, latched)
+        self.create_service(SetBool, "/hand/enable", self.on_enable)
+        self.create_service(Trigger, "/crane/reset", self.on_crane_reset,
+                            callback_group=ReentrantCallbackGroup())
+        self.create_timer(1.0, self.publish_diagnostics)
+        self._crane_state = ""
+        self._hand_msg = JointState(name=list(MOTOR_NAMES))
+        self._valve_msg = JointState(name=["valve"])
+        self._pose_msg = PoseStamped()
+        self._pose_msg.header.frame_id = c.palm_frame
+        self._camera_info = self.camera_info()
+        self._running = True
+        self._thread = threading.Thread(target=self.run_physics, daemon=True)
+        self._thread.start()
+
+    # --- callbacks ---------------------------------------------------------------------------
+    def on_command(self, msg: JointState) -> None:
+        """Position goals by name; malformed messages are logged and dropped, and while a crane
+        reset drives the hand, commands are counted and ignored."""
+        with self.lock:
+            if self.sim.crane and self.sim.crane.busy:
+                self.ignored_commands += 1
+                return
+            try:
+                self.sim.command(list(msg.name), list(msg.position))
+            except ValueError as error:
+                self.rejected_commands += 1
+                self.get_logger().warning(f"dropped /hand/command: {error}")
+
+    def on_estop(self, msg: Bool) -> None:
+        with self.lock:
+            self.estop = bool(msg.data)
+            if self.estop:
+                self.sim.enable(False)
+                if self.sim.crane:
+                    self.sim.crane.abort()
+        self.get_logger().warning("e-stop: torque off" if msg.data else "e-stop released")
+
+    def on_enable(self, request: SetBool.Request, response: SetBool.Response):
+        with self.lock:
+            if request.data and self.estop:
+                response.success, response.message = False, "e-stop is latched"
+                return response
+            self.sim.enable(request.data)
+        response.success, response.message = True, "torque on" if request.data else "torque off"
+        return response
+
+    def on_crane_reset(self, request: Trigger.Request, response: Trigger.Response):
+        """Run the crane sequence in the physics thread and wait for its end."""
+        with self.lock:
+            if self.sim.crane is None:
+                response.success, response.message = False, f"no crane in scene {self.sim.scene}"
+                return response
+            if self.estop:
+                response.success, response.message = False, "e-stop is latched"
+                return response
+            self.crane_done.clear()
+            self.sim.crane.start()
+        if not self.crane_done.wait(self.config.crane_timeout):
+            response.success, response.message = False, "crane reset timed out"
+            return response
+        state = self.sim.crane.state
+        response.success, response.message = state == "idle", f"crane {state}"
+        return response
+
+    # --- physics thread ----------------------------------------------------------------------
+    def run_physics(self) -> None:
+        """The physics loop; an error in it is logged and shuts the node down."""
+        try:
+            self._physics_loop()
+        except Exception as error:
+            if self.context.ok():  # not the publish race of a normal shutdown
+                self.get_logger().fatal(f"physics loop failed: {error!r}")
+                self.context.try_shutdown()
+
+    def _physics_loop(self) -> None:
+        c = self.config
+        tick = 1.0 / c.joint_state_rate
+        camera_period = 1.0 / c.camera_rate
+        next_frame = 0.0
+        wall_start, sim_start = time.monotonic(), self.sim.time
+        ticks = 0
+        while self._running and rclpy.ok(context=self.context):
+            frame = pose = None
+            visible = False
+            ticks += 1
+            with self.lock:
+                # whole timesteps to the next tick, so the mean rate is exact for any timestep
+                self.sim.step(max(sim_start + ticks * tick - self.sim.time, 0.0))
+                now = self.sim.time
+                reading = self.sim.read()
+                crane_state = self.sim.crane.state if self.sim.crane else ""
+                if not (self.sim.crane and self.sim.crane.busy):
+                    self.crane_done.set()
+                frame_due = now >= next_frame
+                if frame_due:
+                    next_frame = now + camera_period
+                    if c.render:
+                        frame = self.sim.render(c.image_width, c.image_height)
+                    if self.sim.has_object:
+                        pose = self.sim.object_pose()
+                        visible = self.sim.tag_visible(c.image_width, c.image_height)
+            stamp = ros_time(now)
+            self.clock_pub.publish(Clock(clock=stamp))
+            self.publish_joint_states(reading, stamp)
+            if crane_state != self._crane_state:
+                self._crane_state = crane_state
+                self.crane_pub.publish(String(data=crane_state))
+            if frame_due:
+                self.publish_frame(frame, pose, visible, stamp)
+            wall = time.monotonic() - wall_start
+            self.measured_rtf = (now - sim_start) / max(wall, 1e-9)
+            if c.real_time_factor > 0:
+                ahead = (now - sim_start) / c.real_time_factor - wall
+                if ahead > 0:
+                    time.sleep(ahead)
+
+    def publish_joint_states(self, reading: SensorReading, stamp: Time) -> None:
+        hand = self._hand_msg
+        hand.header.stamp = stamp
+        hand.position = reading.motor_position.tolist()
+        hand.velocity = reading.motor_velocity.tolist()
+        hand.effort = reading.motor_effort.tolist()
+        self.hand_pub.publish(hand)
+        if self.sim.has_valve:
+            valve = self._valve_msg
+            valve.header.stamp = stamp
+            valve.position = [reading.valve_angle]
+            valve.velocity = [reading.valve_velocity]
+            self.valve_pub.publish(valve)
+
+    def publish_pose(self, publisher, pose: tuple[np.ndarray, np.ndarray], stamp: Time) -> None:
+        position, quaternion = pose
+        msg = self._pose_msg
+        msg.header.stamp = stamp
+        p, q = msg.pose.position, msg.pose.orientation
+        p.x, p.y, p.z = position.tolist()
+        q.w, q.x, q.y, q.z = quaternion.tolist()
+        publisher.publish(msg)
+
+    def publish_frame(self, frame: np.ndarray | None, pose, visible: bool, stamp: Time) -> None:
+        """Camera-rate output: ground truth, and the image or (fast mode) the object pose if the
+        camera would see the tag."""
+        if pose is not None:
+            self.publish_pose(self.truth_pub, pose, stamp)
+        if frame is None:
+            if visible:
+                self.publish_pose(self.pose_pub, pose, stamp)
+            self.visible_pub.publish(Bool(data=visible))
+            return
+        c = self.config
+        image = Image(height=c.image_height, width=c.image_width, encoding="rgb8",
+                      is_bigendian=0, step=3 * c.image_width, data=frame.tobytes())
+        image.header.stamp, image.header.frame_id = stamp, c.camera_frame
+        self._camera_info.header = image.header
+        self.image_pub.publish(image)
+        self.info_pub.publish(self._camera_info)
+
+    def camera_info(self) -> CameraInfo:
+        """Calibration of the rendered camera (pinhole, no distortion)."""
+        c = self.config
+        fx, fy, cx, cy = self.sim.camera_intrinsics(c.image_width, c.image_height)
+        return CameraInfo(height=c.image_height, width=c.image_width, distortion_model="plumb_bob",
+                          d=[0.0] * 5, k=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+                          r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                          p=[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+
+    def publish_diagnostics(self) -> None:
+        with self.lock:
+            values = {"scene": self.sim.scene, "sim_time": f"{self.sim.time:.3f}",
+                      "real_time_factor": f"{self.measured_rtf:.2f}",
+                      "torque": "on" if self.sim.enabled else "off", "estop": str(self.estop),
+                      "clipped_goals": str(self.sim.clipped_goals),
+                      "rejected_commands": str(self.rejected_commands),
+                      "ignored_commands": str(self.ignored_commands)}
+        level = DiagnosticStatus.WARN if self.estop else DiagnosticStatus.OK
+        status = DiagnosticStatus(level=level,
+                                  name="sim", hardware_id="mujoco", message="running",
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(array)
+
+    def shutdown(self) -> None:
+        """Stop the physics thread and leave the simulated servos torque-off."""
+        self._running = False
+        self._thread.join(5.0)
+        with self.lock:
+            self.sim.enable(False)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        executor = MultiThreadedExecutor(num_threads=3)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Tests of bringup: profiles, the supervisor over real processes, echo over real DDS."""

@@ -1,0 +1,44 @@
+"""The shipped profiles bringup/config/*.yaml: they load, and name modules that exist."""
+
+from __future__ import annotations
+
+import pytest
+
+from bringup.__main__ import module_exists
+from bringup.profiles import CONFIG_DIR, PROFILES, SHUTDOWN_ORDER, load_profile
+
+# Node modules being written at the same time as bringup (issue 7). Remove a name once its
+# module exists: from then on a typo in a profile fails this test.
+PENDING = {"mopac_ros.offline"}
+
+
+@pytest.mark.parametrize("name", PROFILES)
+def test_profile_loads_and_its_modules_exist(name, tmp_path):
+    p = load_profile(CONFIG_DIR / f"{name}.yaml", run_dir=str(tmp_path))
+    assert p.name == name and p.discovery_range == "LOCALHOST"
+    assert p.exit_when is not None, "every shipped profile ends by itself"
+    assert all(n.role in SHUTDOWN_ORDER for n in p.nodes)
+    missing = {n.module for n in p.nodes if n.module and not module_exists(n.module)}
+    assert missing <= PENDING, f"modules not found: {missing - PENDING}"
+
+
+def test_shipped_profiles_are_the_designed_graphs(tmp_path):
+    sim, real, offline = (load_profile(CONFIG_DIR / f"{n}.yaml", run_dir=str(tmp_path))
+                          for n in PROFILES)
+    assert {n.module for n in sim.nodes} == {
+        "mopac_ros.sim", "apriltag_tracker.tracker", "mopac_ros.env", "mopac_ros.learner",
+        "mopac_ros.recorder"}
+    assert {n.module for n in real.nodes} == {
+        "openhand_driver.hand_driver", "openhand_driver.valve_encoder",
+        "apriltag_tracker.tracker", "reset_crane.crane", "mopac_ros.env", "mopac_ros.learner",
+        "mopac_ros.recorder"}
+    assert [n.ros for n in offline.nodes] == [False]
+    assert offline.nodes[0].args[:2] == ["train", str(tmp_path)]
+    # sim time everywhere but in the sim, which publishes /clock
+    assert sim.use_sim_time and sim.node("sim").parameters["use_sim_time"] is False
+    assert not real.use_sim_time
+    for p in (sim, real):
+        assert p.exit_when.node == "learner" and p.node("learner").parameters["epochs"] > 0
+        assert p.node("env").role == "controller" and p.nodes[-1].name == "env"
+        assert p.node("learner").parameters["run_dir"] == str(tmp_path)
+    assert {n.name for n in real.nodes if n.role == "actuator"} == {"hand_driver", "crane"}

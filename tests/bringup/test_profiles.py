@@ -1,0 +1,194 @@
+"""Profile loading, `--set` overrides, `${...}` substitution, params files, child commands."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from bringup.profiles import (
+    ProfileError,
+    apply_override,
+    load_profile,
+    params_document,
+    parse_profile,
+    ros_parameters,
+)
+from bringup.supervisor import Supervisor
+from tests.bringup.conftest import GRAPH
+
+MINIMAL = {"nodes": [{"name": "a", "module": "pkg.a", "role": "actuator"}]}
+
+
+def profile_of(**extra) -> dict:
+    return {**MINIMAL, **extra}
+
+
+def test_graph_profile_loads_with_defaults_and_role_order(tmp_path):
+    p = load_profile(GRAPH, run_dir=str(tmp_path))
+    assert p.name == "bringup_test" and p.run_dir == str(tmp_path)
+    assert [n.name for n in p.nodes] == ["hand", "controller", "recorder"]
+    assert [n.critical for n in p.nodes] == [True, True, False]
+    assert p.discovery_range == "LOCALHOST" and p.ros_domain_id is None
+    assert p.exit_when.node == "controller" and p.shutdown_timeout == 20.0
+    assert [[n.name for n in s] for s in p.shutdown_stages()] == [
+        ["controller"], ["hand"], ["recorder"]]
+    hand = p.node("hand")
+    assert hand.parameters["stop_file"] == f"{tmp_path}/stops.txt"
+    assert hand.parameters["label"] == "hand of bringup_test"
+    assert hand.env == {"BRINGUP_TEST_NODE": "hand"}
+
+
+def test_stages_keep_reverse_start_order_within_a_role():
+    p = parse_profile({"nodes": [
+        {"name": n, "module": "m", "role": r} for n, r in
+        [("s1", "sensor"), ("a1", "actuator"), ("s2", "sensor"), ("env", "controller"),
+         ("rec", "recorder"), ("learn", "learning"), ("a2", "actuator")]]})
+    assert [[n.name for n in s] for s in p.shutdown_stages()] == [
+        ["env"], ["a2", "a1"], ["learn"], ["s2", "s1"], ["rec"]]
+
+
+def test_stop_timeout_of_a_node_or_the_profile():
+    p = parse_profile({"shutdown_timeout": 4, "nodes": [
+        {"name": "a", "module": "m", "role": "sensor"},
+        {"name": "b", "module": "m", "role": "learning", "stop_timeout": 30}]})
+    assert [p.stop_timeout(n) for n in p.nodes] == [4.0, 30.0]
+
+
+def test_set_overrides_parameters_with_yaml_values(tmp_path):
+    p = load_profile(GRAPH, ["controller.exit_after=3", "hand.rate=2.5", "hand.label=two words",
+                             "hand.motor.twist.id=13", "hand.ids=[1, 2.5]", "hand.flag=true",
+                             "hand.path=${run_dir}/x", "shutdown_timeout=1",
+                             "discovery_range=subnet", "ros_domain_id=7", "use_sim_time=true"],
+                     run_dir=str(tmp_path))
+    hand = p.node("hand")
+    assert p.node("controller").parameters["exit_after"] == 3
+    assert hand.parameters["rate"] == 2.5 and hand.parameters["label"] == "two words"
+    assert hand.parameters["motor.twist.id"] == 13 and hand.parameters["flag"] is True
+    assert hand.parameters["path"] == f"{tmp_path}/x"
+    assert (p.shutdown_timeout, p.discovery_range, p.ros_domain_id, p.use_sim_time) == (
+        1.0, "SUBNET", 7, True)
+    assert ros_parameters(p, hand)["ids"] == [1.0, 2.5]  # one type per list for rcl
+
+
+def test_set_replaces_a_nested_parameter():
+    p = parse_profile(profile_of(nodes=[{"name": "a", "module": "m", "role": "sensor",
+                                         "parameters": {"motor": {"id": 1, "dir": -1}}}]))
+    p = apply_override(p, "a.motor.id=5")
+    assert p.node("a").parameters == {"motor.dir": -1, "motor.id": 5}
+
+
+@pytest.mark.parametrize("item, message", [
+    ("nobody.x=1", "no node 'nobody'"),
+    ("colour=red", "'colour' has no NODE. prefix and is not a setting"),
+    ("a.x", "expected NODE.PARAM=VALUE"),
+    ("a.x=[1, 2", "not valid YAML"),
+    ("shutdown_timeout=-1", "positive number"),
+    ("discovery_range=everywhere", "discovery_range must be one of"),
+    ("ros_domain_id=300", "0..232"),
+])
+def test_bad_overrides_are_clear_errors(item, message):
+    with pytest.raises(ProfileError, match=message):
+        apply_override(parse_profile(MINIMAL), item)
+
+
+def test_plain_commands_take_no_parameters():
+    p = parse_profile({"nodes": [{"name": "job", "command": ["true"], "role": "learning"}]})
+    assert p.node("job").ros is False
+    with pytest.raises(ProfileError, match="not a ROS node"):
+        apply_override(p, "job.x=1")
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"nodes": []}, "non-empty list"),
+    ({"nodes": [{"name": "a", "module": "m"}]}, "`role` must be one of"),
+    ({"nodes": [{"name": "a", "module": "m", "command": ["x"], "role": "sensor"}]},
+     "exactly one of `module` and `command`"),
+    ({"nodes": [{"name": "a b", "module": "m", "role": "sensor"}]}, "letters, digits"),
+    ({"nodes": [{"name": "a", "module": "m", "role": "sensor"}] * 2}, "two nodes are named"),
+    (profile_of(exit_when={"node": "zz"}), "no node 'zz'"),
+    (profile_of(exit_when={"node": "a", "exits": False}), "only `exits: true`"),
+    (profile_of(colour="red"), "unknown key"),
+    ({"nodes": [{"name": "a", "module": "m", "role": "sensor", "critical": "yes"}]},
+     "`critical` must be true or false"),
+    ({"nodes": [{"name": "a", "module": "m", "role": "sensor", "stop_timeout": 0}]},
+     "stop_timeout must be a positive number"),
+    ({"nodes": [{"name": "a", "command": ["x"], "role": "sensor", "parameters": {"p": 1}}]},
+     "only a ROS node takes `parameters`"),
+    ([1, 2], "a profile is a mapping"),
+])
+def test_bad_profiles_are_clear_errors(data, message):
+    with pytest.raises(ProfileError, match=message):
+        parse_profile(data)
+
+
+def test_unknown_variable_and_unreadable_file(tmp_path):
+    bad = tmp_path / "p.yaml"
+    bad.write_text(yaml.safe_dump(profile_of(nodes=[{
+        "name": "a", "module": "m", "role": "sensor", "parameters": {"x": "${rundir}"}}])))
+    with pytest.raises(ProfileError, match=r"unknown \$\{rundir\}"):
+        load_profile(bad)
+    with pytest.raises(ProfileError, match="cannot read profile"):
+        load_profile(tmp_path / "missing.yaml")
+    bad.write_text("nodes: [")
+    with pytest.raises(ProfileError, match="not valid YAML"):
+        load_profile(bad)
+
+
+def test_run_dir_stamp_and_profile_substitution(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    f = tmp_path / "p.yaml"
+    f.write_text(yaml.safe_dump(profile_of(profile="demo", run_dir="runs/${profile}-${stamp}")))
+    p = load_profile(f, stamp="20260101-000000")
+    assert p.run_dir == str(tmp_path / "runs" / "demo-20260101-000000")
+
+
+def test_params_document_is_ros_parameters_for_any_node_name():
+    p = parse_profile(profile_of(use_sim_time=True, nodes=[
+        {"name": "sim", "module": "m", "role": "actuator",
+         "parameters": {"use_sim_time": False, "scene": "valve", "ids": [1, 2]}},
+        {"name": "env", "module": "m", "role": "controller", "parameters": {"dt": 0.2}}]))
+    sim = yaml.safe_load(params_document(p, p.node("sim")))
+    env = yaml.safe_load(params_document(p, p.node("env")))
+    assert sim == {"/**": {"ros__parameters": {"use_sim_time": False, "scene": "valve",
+                                               "ids": [1, 2]}}}
+    assert env["/**"]["ros__parameters"] == {"dt": 0.2, "use_sim_time": True}
+    assert "ids: [1, 2]" in params_document(p, p.node("sim"))
+
+
+@pytest.mark.parametrize("value, message", [
+    ([], "empty list"), (None, "null"), ([1, "a"], "not a mix"),
+    ({"a": [{"b": 1}]}, "a list must hold only")])
+def test_values_rcl_cannot_take_are_rejected(value, message):
+    p = parse_profile(profile_of(nodes=[{"name": "a", "module": "m", "role": "sensor",
+                                         "parameters": {"x": value}}]))
+    with pytest.raises(ProfileError, match=message):
+        ros_parameters(p, p.node("a"))
+
+
+def test_commands_and_environment_of_the_children(tmp_path, monkeypatch):
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "SUBNET")
+    monkeypatch.setenv("ROS_DOMAIN_ID", "42")
+    p = load_profile(GRAPH, ["ros_domain_id=17"], run_dir=str(tmp_path))
+    s = Supervisor(p, python="/py")
+    hand = p.node("hand")
+    assert s.command(hand) == ["/py", "-m", "tests.bringup.graph_node", "--ros-args",
+                               "--params-file", str(tmp_path / "params" / "hand.yaml")]
+    env = s.environment(hand)
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"  # the profile's, not the shell's
+    assert env["ROS_DOMAIN_ID"] == "17" and env["BRINGUP_TEST_NODE"] == "hand"
+    assert env["PYTHONUNBUFFERED"] == "1"
+    assert Path(env["ROS_LOG_DIR"]) == tmp_path / "logs" / "ros"
+    p = load_profile(GRAPH, run_dir=str(tmp_path))
+    assert Supervisor(p).environment(hand)["ROS_DOMAIN_ID"] == "42"  # null: the environment's
+
+
+def test_prepare_writes_params_and_the_resolved_profile(tmp_path):
+    p = load_profile(GRAPH, ["hand.rate=5.0"], run_dir=str(tmp_path))
+    Supervisor(p).prepare()
+    assert sorted(f.name for f in (tmp_path / "params").iterdir()) == [
+        "controller.yaml", "hand.yaml", "profile.yaml", "recorder.yaml"]
+    snapshot = yaml.safe_load((tmp_path / "params" / "profile.yaml").read_text())
+    assert snapshot["nodes"][0]["parameters"]["rate"] == 5.0
+    assert parse_profile(snapshot).node("hand").parameters["rate"] == 5.0
