@@ -77,14 +77,15 @@ class ProbabilisticEnsemble(nn.Module):
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         """x [E', B, in] raw inputs -> mean, logvar [E', B, 1 + o] of the chosen members
         (all E when `members` is None)."""
-        x = ((x - self.in_mean) / self.in_std).clamp(-INPUT_CLAMP, INPUT_CLAMP)
+        x = ((x - self.in_mean) / self.in_std).clamp_(-INPUT_CLAMP, INPUT_CLAMP)
+        inplace = not torch.is_grad_enabled()  # autograd needs silu's input
         for i, layer in enumerate(self.layers):
             w, b = layer.weight, layer.bias
             if members is not None:
                 w, b = w[members], b[members]
             x = torch.baddbmm(b, x, w)
             if i < len(self.layers) - 1:
-                x = F.silu(x)
+                x = F.silu(x, inplace=inplace)
         mean, logvar = x.chunk(2, dim=-1)
         logvar = self.max_logvar - F.softplus(self.max_logvar - logvar)
         logvar = self.min_logvar + F.softplus(logvar - self.min_logvar)

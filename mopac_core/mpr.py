@@ -34,8 +34,9 @@ class MPRConfig:
     """sigma of the exploration noise added to the policy's actions"""
     temperature: float = 1.0
     """lambda of the importance weights; -> 0 picks the best sample"""
-    chunk: int = 1000
-    """start states evaluated per batched pass (bounds memory: chunk * K rows)"""
+    chunk: int = 250
+    """start states evaluated per batched pass (chunk * K rows; ~250 keeps the activations in
+    the allocator's cache instead of fresh pages, measured fastest in bench/bench_model.py)"""
 
 
 def importance_weights(returns: torch.Tensor, temperature: float) -> torch.Tensor:

@@ -29,11 +29,16 @@ from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from mopac_ros import segments
-from mopac_ros.envs import make_task
-from mopac_ros.episodes import EnvConfig, EpisodeRecord, EpisodeSchedule, SensorCache
+from mopac_ros.episodes import (
+    EnvConfig,
+    EpisodeRecord,
+    EpisodeSchedule,
+    LatencyStats,
+    SensorCache,
+)
 from mopac_ros.node_support import BackgroundExecutor, declare_config
 from mopac_ros.segments import SegmentError
-from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, ActionMap, TaskStep
+from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, ActionMap, TaskStep, make_task
 
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -68,6 +73,8 @@ class EnvNode(Node):
         self._action_event = threading.Event()
         self._expected_step = -1
         self._action: np.ndarray | None = None
+        self._published_at = 0.0  # wall time of the pending observation
+        self.latency = LatencyStats()
         self.step_id = 0
         self.counts = {"missed_actions": 0, "rejected_actions": 0, "late_actions": 0,
                        "dropped_sensor_messages": 0, "episodes": 0, "transitions": 0}
@@ -166,6 +173,7 @@ class EnvNode(Node):
                 return
             self._action = parts["action"].copy()
             self._action_event.set()
+            self.latency.add(time.monotonic() - self._published_at)
 
     # -- the control loop ---------------------------------------------------------------------
     def run(self) -> None:
@@ -307,6 +315,7 @@ class EnvNode(Node):
         with self._action_lock:
             self._expected_step, self._action = step, None
             self._action_event.clear()
+            self._published_at = time.monotonic()
         self.obs_pub.publish(segments.to_msg(segments.pack(
             {"obs": obs, "step": step, "episode": episode, "evaluation": float(evaluation)})))
         action = self.wait_for_action(step, start + self.cfg.action_timeout)
@@ -356,7 +365,8 @@ class EnvNode(Node):
             message=reason or ("e-stop" if self._estop else "running"),
             values=[KeyValue(key=k, value=str(v)) for k, v in
                     {**self.counts, "step": self.step_id, "last_end_reason": self.last_reason,
-                     "clipped_actions": self.action_map.clipped}.items()])
+                     "clipped_actions": self.action_map.clipped,
+                     **self.latency.summary()}.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)

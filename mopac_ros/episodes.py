@@ -6,6 +6,7 @@ Times are seconds on the node's clock (sim time under `use_sim_time`).
 
 from __future__ import annotations
 
+import collections
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -96,6 +97,25 @@ class EpisodeRecord:
         return {"episode": str(self.episode), "return": f"{self.episode_return:.6g}",
                 "length": str(self.steps), "evaluation": str(self.evaluation).lower(),
                 "missed_actions": str(self.missed_actions), "end_reason": self.end_reason}
+
+
+class LatencyStats:
+    """Observation-to-action latencies (s, wall clock) of the last `window` steps."""
+
+    def __init__(self, window: int = 1000):
+        self._values: collections.deque[float] = collections.deque(maxlen=window)
+
+    def add(self, seconds: float) -> None:
+        self._values.append(seconds)
+
+    def summary(self) -> dict[str, str]:
+        """p50, p99 and max in ms (empty before the first action)."""
+        if not self._values:
+            return {}
+        v = np.fromiter(self._values, float) * 1e3
+        return {"action_latency_p50_ms": f"{np.percentile(v, 50):.3f}",
+                "action_latency_p99_ms": f"{np.percentile(v, 99):.3f}",
+                "action_latency_max_ms": f"{v.max():.3f}", "latency_samples": str(v.size)}
 
 
 class SensorCache:

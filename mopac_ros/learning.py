@@ -151,7 +151,7 @@ class Learner:
         while self._inbox:
             value = self._inbox.popleft()
             evaluation = bool(value.get("evaluation", [0.0])[0])
-            if not evaluation and self._eval_returns:
+            if not evaluation and self._eval_returns and not self.done:
                 self._log_evaluation()
             if value.get("valid", [1.0])[0] and (self.cfg.learn_from_evaluation or not evaluation):
                 self.agent.observe(value["obs"], value["action"], float(value["reward"][0]),
@@ -188,10 +188,11 @@ class Learner:
         return bool(self.cfg.epochs) and self.evaluations >= self.cfg.epochs
 
     def finish(self) -> None:
-        """Log a pending evaluation and checkpoint (call when the run ends)."""
+        """Log a pending evaluation (unless `epochs` are done) and checkpoint (call when the run
+        ends)."""
         with self._lock:
             self._drain()
-            if self._eval_returns:
+            if self._eval_returns and not self.done:
                 self._log_evaluation()
         self.save()
 
