@@ -5,8 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from pupil_apriltags import Detector
 
+from apriltag_tracker.detector import SafeDetector as Detector
 from mopac_ros.hand_model.model import TAG_ID, TAG_SIZE
 from mopac_ros.hand_sim import HandSim
 

@@ -95,9 +95,9 @@ def test_crane_reset_returns_the_dropped_apple_to_the_grasp(ros_domain_id):
 def test_rendered_camera_frames_show_the_tag_at_its_true_distance(ros_domain_id):
     import numpy as np
     from diagnostic_msgs.msg import DiagnosticArray
-    from pupil_apriltags import Detector
     from sensor_msgs.msg import CameraInfo, Image
 
+    from apriltag_tracker.detector import SafeDetector as Detector
     from mopac_ros.hand_model.model import TAG_ID, TAG_SIZE
 
     params = {"scene": "gaiting", "render": True, "camera_rate": 5.0, "real_time_factor": 1.0}

@@ -1,0 +1,23 @@
+# The AprilTag tracker in the sim profile: images of the MuJoCo sim's `tag_cam` on
+# /camera/image_raw + /camera/camera_info (intrinsics from camera_info), the apple's tag36h11
+# id 0, poses out in the sim's palm frame with the apple's body frame, as /sim/object_pose.
+#   python -m apriltag_tracker.tracker --ros-args --params-file apriltag_tracker/config/tracker_sim.yaml
+# tests/apriltag_tracker/test_sim_frames.py checks these numbers against the sim's model.
+apriltag_tracker:
+  ros__parameters:
+    use_sim_time: true
+    source: ""                    # subscribe to the sim's camera topics
+    # The sim publishes images best effort; true needs a reliable publisher (docs/calibration.md)
+    image_reliable: false
+    tag_ids: [0]
+    tag_size: 0.0288              # m: mopac_ros.hand_model.model.TAG_SIZE
+    # T_palm_camera of tag_cam's optical frame; the palm frame has its origin at the palm's
+    # crane hole and the world's axes (docs/simulation.md). x y z (m), qx qy qz qw.
+    camera_in_palm: [0.1, 0.0, -0.367, -0.119441471, -0.119441471, 0.696946006, 0.696946006]
+    # T_apple_tag: the card's outer face 3.7 cm below the apple's centre; this tracker's tag
+    # frame (z out of the face, i.e. down) is the MJCF `tag` site turned 180 degrees about y.
+    tag_in_object: [0.0, 0.0, -0.037, 0.0, 1.0, 0.0, 0.0]
+    palm_axis: [0.0, 0.0, 1.0]
+    angle_reference: [1.0, 0.0, 0.0]
+    palm_frame_id: palm
+    publish_annotated: true
