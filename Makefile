@@ -16,8 +16,6 @@ export MUJOCO_GL ?= egl
 export OMP_NUM_THREADS ?= 1
 
 RUN        ?= runs/main
-TRAIN_ENV  ?= InvertedPendulum-v5
-TRAIN_STEPS ?= 5000
 
 .PHONY: install train test lint bench clean
 
@@ -31,8 +29,7 @@ $(STAMP): pyproject.toml
 	touch $@
 
 train: $(STAMP)
-	$(PY) -m mopac_core train --env $(TRAIN_ENV) --algo mopac --steps $(TRAIN_STEPS) --seed 0 --out $(RUN)
-	$(PY) -m mopac_core plot $(RUN) --out $(RUN)/learning_curve.png
+	$(PY) -m bringup sim --run-dir $(RUN) $(TRAIN_ARGS)
 
 test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)

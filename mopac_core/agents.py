@@ -79,6 +79,16 @@ class Agent(ABC):
         self.trained_steps = self.env_steps
         return self._train(new_steps, max(rounds, int(first)))
 
+    def train_epochs(self, epochs: int) -> dict[str, float]:
+        """`epochs` more epochs of training on the data already in D_env (offline training):
+        each the model fits / rollout rounds and G gradient steps that `epoch_length` new env
+        steps would earn online."""
+        metrics: dict[str, float] = {}
+        rounds = max(1, self.cfg.epoch_length // self.cfg.model_train_freq)
+        for _ in range(epochs):
+            metrics.update(self._train(self.cfg.epoch_length, rounds))
+        return metrics
+
     def reset(self) -> None:  # noqa: B027 - optional hook, most agents keep no episode state
         """Called at the start of every episode (train or eval)."""
 

@@ -101,8 +101,13 @@ class EnvNode(Node):
         self.create_subscription(Bool, "/estop", self.on_estop, LATCHED)
         self.create_subscription(DiagnosticStatus, "/mopac/learner/status", self.on_learner,
                                  10)
+        # The learner process (`session`) that reports progress, its env_steps when first seen,
+        # and the learning transitions sent since: a restarted learner lost what came after its
+        # checkpoint, so the wait at an epoch end counts from when the env first heard of it.
+        self.learner_session = ""
         self.learner_progress: tuple[int, int] | None = None  # (env_steps, pending_steps)
-        self.learn_steps = 0  # transitions sent that the learner trains on
+        self.learner_baseline = 0
+        self.learn_steps = 0  # learning transitions sent since the session was first seen
         self.enable_client = self.create_client(SetBool, "/hand/enable")
         self.reset_client = self.create_client(Trigger, "/crane/reset")
         self.create_timer(1.0, self.publish_diagnostics)
@@ -155,10 +160,18 @@ class EnvNode(Node):
     def on_learner(self, msg: DiagnosticStatus) -> None:
         values = {kv.key: kv.value for kv in msg.values}
         try:
-            self.learner_progress = (int(values["env_steps"]), int(values["pending_steps"]))
+            progress = (int(values["env_steps"]), int(values["pending_steps"]))
+            session = values["session"]
         except (KeyError, ValueError):
-            self.get_logger().warning("learner status without env_steps/pending_steps",
+            self.get_logger().warning("learner status without env_steps/pending_steps/session",
                                       throttle_duration_sec=10.0)
+            return
+        if session != self.learner_session:
+            if self.learner_session:
+                self.get_logger().info(f"a new learner ({session}) at {progress[0]} env steps")
+            self.learner_session, self.learner_baseline, self.learn_steps = (session,
+                                                                             progress[0], 0)
+        self.learner_progress = progress
 
     def on_action(self, msg: Float64MultiArray) -> None:
         try:
@@ -199,13 +212,18 @@ class EnvNode(Node):
             time.sleep(0.05)
 
     def wait_for_learner(self) -> None:
-        """Start no episode before someone answers observations (a restarted learner later
-        is fine: its missed steps are marked invalid)."""
+        """Start no episode before someone answers observations and `transition_subscribers`
+        listen to transitions (a learner restarted later is fine: the steps it misses are
+        marked invalid)."""
         logged = False
-        while rclpy.ok() and not (self.obs_pub.get_subscription_count()
-                                  and self.count_publishers("/mopac/action")):
+        while rclpy.ok() and not (
+                self.obs_pub.get_subscription_count() and self.count_publishers("/mopac/action")
+                and self.transition_pub.get_subscription_count()
+                >= self.cfg.transition_subscribers):
             if not logged:
-                self.get_logger().info("waiting for a learner on /mopac/observation")
+                self.get_logger().info(
+                    f"waiting for a learner and {self.cfg.transition_subscribers} "
+                    "subscriber(s) of /mopac/transition")
                 logged = True
             time.sleep(0.05)
 
@@ -213,7 +231,8 @@ class EnvNode(Node):
         """Hold until the learner reports every sent transition trained on (or a timeout)."""
         def caught_up() -> bool:
             progress = self.learner_progress
-            return progress is not None and progress[0] >= self.learn_steps and not progress[1]
+            return (progress is not None and not progress[1]
+                    and progress[0] >= self.learner_baseline + self.learn_steps)
 
         start = time.monotonic()
         if not caught_up():

@@ -52,6 +52,9 @@ class EnvConfig:
     """longest wait (s, wall clock) for /crane/reset"""
     startup_timeout: float = 60.0
     """longest wait (s, wall clock) for the first sensor readings"""
+    transition_subscribers: int = 1
+    """start no episode before this many subscribers listen on /mopac/transition (the learner;
+    2 with a recorder, so the log holds every step from the first)"""
     wait_for_training: bool = True
     """at the end of each epoch, hold the hand until the learner has trained on every
     transition (the paper's robot protocol: training after each epoch)"""

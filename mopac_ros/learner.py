@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import uuid
 from dataclasses import dataclass
 
 import rclpy
@@ -54,6 +55,7 @@ class LearnerNode(Node):
         self.stop = threading.Event()
         self.actions = 0
         self.rejected_observations = 0
+        self.session = uuid.uuid4().hex[:8]  # tells the env node this is a new learner process
 
         self.action_pub = self.create_publisher(Float64MultiArray, "/mopac/action", RELIABLE)
         self.status_pub = self.create_publisher(DiagnosticStatus, "/mopac/learner/status", 10)
@@ -155,7 +157,7 @@ class LearnerNode(Node):
 
     def publish_status(self, metrics: dict[str, float]) -> None:
         agent = self.learner.agent
-        values = {"epoch": agent.epoch, "env_steps": agent.env_steps,
+        values = {"session": self.session, "epoch": agent.epoch, "env_steps": agent.env_steps,
                   "pending_steps": self.learner.pending, "updates": agent.updates,
                   "evaluations": self.learner.evaluations, **self.learner.metrics, **metrics}
         self.status_pub.publish(DiagnosticStatus(

@@ -178,6 +178,15 @@ class Learner:
             self._actor = self.agent.actor()
         return metrics
 
+    def train_epochs(self, epochs: int) -> dict[str, float]:
+        """`epochs` more epochs of training on the data already observed (offline training)."""
+        with self._lock:
+            self._drain()
+            metrics = self.agent.train_epochs(epochs)
+            self.metrics.update(metrics)
+            self._actor = self.agent.actor()
+        return metrics
+
     @property
     def pending(self) -> int:
         """Transitions observed whose training is not done yet (queued ones included)."""

@@ -16,9 +16,14 @@ _BASE = int(os.environ.get("ROS_DOMAIN_ID", "0")) or 1 + (os.getpid() * 37) % 20
 _IDS = itertools.count()
 
 
+def fresh_domain_id() -> int:
+    """A ROS_DOMAIN_ID (1..230) no other test of this run uses (for module-scoped graphs)."""
+    return 1 + (_BASE + next(_IDS)) % 230
+
+
 @pytest.fixture
 def ros_domain_id() -> int:
-    """A ROS_DOMAIN_ID (1..230) no other test of this run uses at the same time."""
-    domain = 1 + (_BASE + next(_IDS)) % 230
+    """A ROS_DOMAIN_ID no other test of this run uses at the same time, also set in os.environ."""
+    domain = fresh_domain_id()
     os.environ["ROS_DOMAIN_ID"] = str(domain)
     return domain

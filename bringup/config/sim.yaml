@@ -44,9 +44,14 @@ nodes:
       run_dir: ${run_dir}      # checkpoint, progress.csv, learning_curve.png
       task: OpenHandValve-v0
       algo: mopac
-      epochs: 10
+      epochs: 8
+      # Short-budget robot settings (the paper's 50-step episodes, 5 per epoch, MPR horizon
+      # 2 -> 5) with 10 instead of 20 gradient steps per env step and 2,000 instead of 10,000
+      # MPR start states: learns the valve in ~5 epochs, ~1-2 min of training per epoch on 2 cores.
+      overrides: [updates_per_step=10, rollout_start_states=2000]
   - name: env
     module: mopac_ros.env
     role: controller
     parameters:
       scene: valve
+      transition_subscribers: 2   # the learner and the recorder

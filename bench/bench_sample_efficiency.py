@@ -1,0 +1,145 @@
+"""Sample efficiency on Gymnasium MuJoCo: our MoPAC, MBPO and SAC against Stable-Baselines3's SAC,
+same seeds, same evaluation protocol, one run folder per (algo, seed); resumable.
+
+Our agents run as `python -m mopac_core train` (a finished run is skipped, a partial one
+resumed). SB3's SAC (its defaults, `learning_starts` = our preset's random steps) is evaluated
+like ours: `--eval-episodes` deterministic episodes every epoch of the preset. Writes
+OUT/ALGO/seedS/progress.csv, OUT/learning_curve.png and a table: eval return at the end and
+the first env step at which the eval return reached `--threshold`.
+
+Run: .venv/bin/python bench/bench_sample_efficiency.py --env InvertedPendulum-v5 --steps 3000 \
+         --seeds 0 1 2 --threshold 1000 [--algos mopac mbpo sac sb3-sac] [--set key=value ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mopac_core.config import preset
+from mopac_core.logger import CSVLogger
+from mopac_core.plot import load_curve, plot_runs
+
+OURS = ("mopac", "mbpo", "sac")
+
+
+def run_ours(env_id: str, algo: str, seed: int, steps: int, out: Path, overrides: list[str],
+             eval_episodes: int) -> None:
+    if (out / "checkpoint.pt").exists():
+        x, _ = load_curve(out)
+        if len(x) and x[-1] >= steps:
+            return
+        cmd = ["--resume", str(out), "--steps", str(steps)]
+    else:
+        cmd = ["--env", env_id, "--algo", algo, "--steps", str(steps), "--seed", str(seed),
+               "--out", str(out), "--eval-episodes", str(eval_episodes)]
+        cmd += [arg for o in overrides for arg in ("--set", o)]
+    subprocess.run([sys.executable, "-m", "mopac_core", "train", *cmd], check=True)
+
+
+def run_sb3(env_id: str, seed: int, steps: int, out: Path, eval_episodes: int) -> None:
+    """SB3 SAC with its defaults, evaluated at our epoch boundaries into our CSV format."""
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from mopac_core.envs import make_env
+
+    if (out / "progress.csv").exists() and len(load_curve(out)[0]) and \
+            load_curve(out)[0][-1] >= steps:
+        return
+    torch.set_num_threads(1)
+    cfg = preset(env_id, "sac")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(
+        {"train": {"env": env_id, "algo": "sb3-sac", "seed": seed, "steps": steps}}))
+    logger = CSVLogger(out / "progress.csv")
+    eval_env = make_env(env_id)
+    eval_env.reset(seed=seed + 10_000)
+    started = time.monotonic()
+
+    class Evaluate(BaseCallback):
+        def _on_step(self) -> bool:
+            n = self.num_timesteps
+            if n % cfg.epoch_length == 0 or n == steps:
+                returns = []
+                for _ in range(eval_episodes):
+                    obs, _ = eval_env.reset()
+                    done, total = False, 0.0
+                    while not done:
+                        act, _ = self.model.predict(obs, deterministic=True)
+                        obs, rew, term, trunc, _ = eval_env.step(act)
+                        total, done = total + float(rew), term or trunc
+                    returns.append(total)
+                wall = time.monotonic() - started
+                row = {"env_steps": n, "epoch": n // cfg.epoch_length,
+                       "eval/return": float(np.mean(returns)),
+                       "eval/return_std": float(np.std(returns)), "time/wall": wall,
+                       "time/sps": n / wall}
+                logger.log(row)
+                print(f"sb3-sac seed {seed} | steps {n}/{steps} | eval {row['eval/return']:.1f}"
+                      f" | {wall:.0f} s", flush=True)
+            return True
+
+    model = SAC("MlpPolicy", make_env(env_id), learning_starts=cfg.random_steps, seed=seed,
+                device="cpu", verbose=0)
+    model.learn(total_timesteps=steps, callback=Evaluate())
+
+
+def first_reach(x: np.ndarray, y: np.ndarray, threshold: float) -> float:
+    hit = np.nonzero(y >= threshold)[0]
+    return float(x[hit[0]]) if len(hit) else float("nan")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="InvertedPendulum-v5")
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--algos", nargs="+", default=[*OURS, "sb3-sac"])
+    parser.add_argument("--threshold", type=float, default=1000.0)
+    parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--out", default=None, help="default runs/sample_efficiency/ENV")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override for our model-based agents (mopac, mbpo)")
+    args = parser.parse_args()
+    out = Path(args.out or f"runs/sample_efficiency/{args.env}")
+    for seed in args.seeds:
+        for algo in args.algos:
+            folder = out / algo / f"seed{seed}"
+            print(f"== {args.env} {algo} seed {seed} -> {folder}", flush=True)
+            if algo == "sb3-sac":
+                run_sb3(args.env, seed, args.steps, folder, args.eval_episodes)
+            else:
+                overrides = args.set if algo in ("mopac", "mbpo") else []
+                run_ours(args.env, algo, seed, args.steps, folder, overrides, args.eval_episodes)
+    print(plot_runs([out], out / "learning_curve.png"))
+    print(f"\n{args.env}, {args.steps} env steps, seeds {args.seeds}, threshold "
+          f"{args.threshold:g}")
+    print(f"{'algo':>8} | {'final eval (mean +- std)':>24} | {'steps to threshold':>22} | "
+          f"{'wall s':>7}")
+    for algo in args.algos:
+        finals, reach, walls = [], [], []
+        for seed in args.seeds:
+            run = out / algo / f"seed{seed}"
+            x, y = load_curve(run)
+            _, wall = load_curve(run, "time/wall")
+            finals.append(y[-1])
+            reach.append(first_reach(x, y, args.threshold))
+            walls.append(wall[-1])
+        reached = [r for r in reach if np.isfinite(r)]
+        reach_text = (f"{np.mean(reached):.0f} ({len(reached)}/{len(reach)} seeds)" if reached
+                      else f"not reached (0/{len(reach)})")
+        print(f"{algo:>8} | {np.mean(finals):12.1f} +- {np.std(finals):9.1f} | "
+              f"{reach_text:>22} | {np.mean(walls):7.0f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,112 @@
+"""Offline training from MCAP runs (the real entry point) and replay over real DDS."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from mopac_ros import segments
+from mopac_ros.learning import Learner, LearnerConfig
+from mopac_ros.mcap_log import McapLogError, RunReader
+from mopac_ros.offline import LoadStats, read_transitions, train_offline
+from tests.mopac_ros.synthetic_runs import ACT_DIM, DT_NS, OBS_DIM, write_synthetic_run
+from tests.ros_helpers import NodeProcess, RosProbe, wait_until
+
+TINY = ["random_steps=100", "updates_per_step=1", "epoch_length=100", "model_train_freq=50",
+        "rollout_start_states=32", "sac.hidden=(32, 32)", "sac.batch_size=32",
+        "model.hidden=32", "model.max_epochs=2", "model.batch_size=64", "mpr.num_samples=4"]
+
+
+def test_train_command_leaves_a_checkpoint_the_learner_resumes(tmp_path):
+    runs = [tmp_path / "run_a", tmp_path / "run_b"]
+    write_synthetic_run(runs[0], 150, seed=0, nan_at=(10,), invalid_at=(20,))
+    write_synthetic_run(runs[1], 150, seed=1)
+    out = tmp_path / "offline"
+    cmd = [sys.executable, "-m", "mopac_ros.offline", "train", *map(str, runs), "--algo",
+           "mopac", "--out", str(out), "--epochs", "1"]
+    for setting in TINY:
+        cmd += ["--set", setting]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr
+    assert "299 transitions from 2 run(s) (1 malformed, 0 rejected)" in done.stdout
+
+    learner = Learner.resume(out, quiet=True)
+    agent = learner.agent
+    assert (learner.cfg.algo, learner.cfg.obs_dim, learner.cfg.act_dim) == ("mopac", OBS_DIM,
+                                                                             ACT_DIM)
+    assert agent.env_steps == 298, "the NaN one dropped, the one marked invalid not learned"
+    assert len(agent.env_buffer) == 298
+    # online schedule: G=1 update per step after the 100 random steps, plus one extra epoch
+    assert agent.updates == (298 - 100) + 100
+    assert len(agent.model_buffer) > 0, "model predictive rollouts filled D_model"
+
+
+def test_offline_training_follows_the_online_schedule(tmp_path):
+    run = tmp_path / "run"
+    write_synthetic_run(run, 260)
+    cfg = LearnerConfig(algo="sac", run_dir=str(tmp_path / "sac"), overrides=TINY)
+    result = train_offline([run], cfg, epochs=2)
+    assert (result.observed, result.rejected, result.stats.malformed) == (260, 0, [])
+    assert result.learner.agent.updates == (260 - 100) + 2 * 100
+    assert result.checkpoint == tmp_path / "sac"
+    resumed = Learner.resume(result.checkpoint, quiet=True)
+    obs = np.zeros(OBS_DIM)
+    np.testing.assert_allclose(resumed.act(obs, deterministic=True),
+                               result.learner.agent.actor()(obs.astype(np.float32), True),
+                               atol=1e-6)
+
+    with pytest.raises(McapLogError, match="already has a checkpoint"):
+        train_offline([run], LearnerConfig(algo="sac", run_dir=str(tmp_path / "sac"),
+                                           overrides=TINY))
+    more = train_offline([run], LearnerConfig(run_dir=str(tmp_path / "sac")), resume=True)
+    assert more.learner.agent.env_steps == 520, "resume adds the run's transitions again"
+
+
+def test_read_transitions_reports_malformed_messages(tmp_path):
+    run = tmp_path / "run"
+    write_synthetic_run(run, 40, nan_at=(3, 7))
+    stats = LoadStats()
+    steps = [int(t["step"][0]) for t in read_transitions([run], stats)]
+    assert steps == [s for s in range(40) if s not in (3, 7)]
+    assert (stats.runs, stats.messages, len(stats.malformed)) == (1, 40, 2)
+    assert "non-finite" in stats.malformed[0]
+
+
+def test_train_command_errors_clearly(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    done = subprocess.run([sys.executable, "-m", "mopac_ros.offline", "train", str(empty),
+                           "--out", str(tmp_path / "x")], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 2
+    assert "no .mcap files" in done.stderr
+
+
+def test_replay_republishes_with_original_timing(ros_domain_id, tmp_path):
+    from std_msgs.msg import Float64MultiArray
+
+    run = tmp_path / "run"
+    n = write_synthetic_run(run, 30)
+    recorded = [segments.from_msg(m) for _, m in RunReader(run).decoded()]
+    rate = 2.0
+    with RosProbe(ros_domain_id) as probe:
+        received = []
+        probe.node.create_subscription(
+            Float64MultiArray, "/mopac/transition",
+            lambda msg: received.append((time.monotonic(), segments.from_msg(msg))), 100)
+        with NodeProcess("mopac_ros.offline", ros_domain_id, args=[
+                "replay", str(run), "--rate", str(rate), "--wait-for-subscribers", "60"]) as play:
+            wait_until(lambda: len(received) >= n, 90, what=f"{n} replayed transitions")
+            assert play.proc.wait(60) == 0, play.output()
+    assert len(received) == n
+    for (_, got), want in zip(received, recorded):
+        for name in segments.TRANSITION:
+            np.testing.assert_array_equal(got[name], want[name])
+    span = received[-1][0] - received[0][0]
+    assert span >= 0.9 * (n - 1) * DT_NS * 1e-9 / rate, "not faster than the recorded timing"
