@@ -1,0 +1,124 @@
+"""The hand driver node: the Model Q's four servos on a Dynamixel bus as ROS topics.
+
+Publishes /hand/joint_states (sensor QoS, every cycle, the joints whose servos answered; none
+when no servo did) and /diagnostics; takes /hand/command (position goals by joint name),
+/hand/enable (SetBool), /hand/reboot (Trigger) and the latched /estop. Torque goes off on
+shutdown, SIGINT and SIGTERM.
+
+    python -m openhand_driver.hand_driver --ros-args -p port:=emulated
+"""
+
+from __future__ import annotations
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
+from std_srvs.srv import SetBool, Trigger
+
+from openhand_driver.hand_controller import HandConfig, HandController
+from openhand_driver.motors import default_hand
+from openhand_driver.node_support import (
+    declare,
+    declare_config,
+    declare_motor,
+    diagnostics,
+    open_bus,
+    run,
+)
+
+COMMAND_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
+ESTOP_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
+                       durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class HandDriverNode(Node):
+    """Thin ROS shell around `HandController`."""
+
+    def __init__(self) -> None:
+        super().__init__("hand_driver")
+        motors = [declare_motor(self, m) for m in default_hand()]
+        config = declare_config(self, HandConfig)
+        rate = declare(self, "rate", 100.0, "Hz, bus cycles and joint state messages (>= 50)")
+        if rate < 50.0:
+            raise ValueError(f"rate must be at least 50 Hz, not {rate}")
+        enable_on_start = declare(self, "enable_on_start", True,
+                                  "torque on (holding the present pose) once set up")
+        diagnostics_period = declare(self, "diagnostics_period", 0.5, "s between /diagnostics")
+        self.bus, self.emulator = open_bus(self, [m.servo_id for m in motors])
+        self.hand = HandController(self.bus, motors, config, log=self.get_logger().warning)
+        for fault in self.hand.setup():
+            self.get_logger().error(f"set-up: {fault}")
+
+        self.joint_pub = self.create_publisher(JointState, "/hand/joint_states",
+                                               qos_profile_sensor_data)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(JointState, "/hand/command", self.on_command, COMMAND_QOS)
+        self.create_subscription(Bool, "/estop", self.on_estop, ESTOP_QOS)
+        self.create_service(SetBool, "/hand/enable", self.on_enable)
+        self.create_service(Trigger, "/hand/reboot", self.on_reboot)
+        self.create_timer(1.0 / rate, self.on_cycle)
+        self.create_timer(diagnostics_period, self.on_diagnostics)
+        if enable_on_start:  # last: nothing after it can fail and leave torque on unattended
+            self.get_logger().info(self.hand.enable(True, time.monotonic())[1])
+        self.get_logger().info(f"hand driver on {self.bus.port_name} at {rate:.0f} Hz")
+
+    def on_cycle(self) -> None:
+        state = self.hand.cycle(time.monotonic())
+        if not state.names:  # no servo answered: silence, so consumers see the states stop
+            return
+        msg = JointState()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.name, msg.position = state.names, state.position
+        msg.velocity, msg.effort = state.velocity, state.effort
+        self.joint_pub.publish(msg)
+
+    def on_command(self, msg: JointState) -> None:
+        accepted, note = self.hand.command(list(msg.name), list(msg.position), time.monotonic())
+        if not accepted:
+            self.get_logger().error(note)
+        elif note:
+            self.get_logger().warning(note, throttle_duration_sec=1.0)
+
+    def on_estop(self, msg: Bool) -> None:
+        self.hand.estop(msg.data)
+        self.get_logger().warning("e-stop: torque off" if msg.data else "e-stop released")
+
+    def on_enable(self, request: SetBool.Request, response: SetBool.Response
+                  ) -> SetBool.Response:
+        response.success, response.message = self.hand.enable(request.data, time.monotonic())
+        note = f"enable {request.data}: {response.message}"
+        if response.success:
+            self.get_logger().info(note)
+        else:
+            self.get_logger().error(note)
+        return response
+
+    def on_reboot(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        response.success, response.message = self.hand.reboot(time.monotonic())
+        self.get_logger().info(f"reboot: {response.message}")
+        return response
+
+    def on_diagnostics(self) -> None:
+        self.diag_pub.publish(diagnostics(self, self.hand.report()))
+
+    def make_safe(self) -> None:
+        """Torque off every servo (unicast, then broadcast), close the port."""
+        if self.bus.is_open:
+            self.hand.enable(False, time.monotonic())
+            self.bus.estop()
+            self.bus.close()
+        if self.emulator is not None:
+            self.emulator.close()
+
+
+def main(args: list[str] | None = None) -> None:
+    run("hand_driver", HandDriverNode, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,129 @@
+"""What the Dynamixel nodes (hand driver, valve encoder, reset crane) share: parameters, the
+bus, diagnostics, the run loop."""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+from openhand_driver.bus import DynamixelBus
+from openhand_driver.emulated_bus import EmulatedBus
+from openhand_driver.motors import Motor
+from openhand_driver.report import StatusReport
+
+EMULATED = "emulated"
+
+
+def declare(node: Node, name: str, default: Any, description: str) -> Any:
+    """Declare a read-only parameter and return its value (floats also accept integers)."""
+    is_float = isinstance(default, float)
+    descriptor = ParameterDescriptor(description=description, read_only=True,
+                                     dynamic_typing=is_float)
+    value = node.declare_parameter(name, default, descriptor).value
+    if is_float:
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"parameter {name} must be a number, not {value!r}") from None
+    return value
+
+
+def declare_config(node: Node, cls: type, prefix: str = "") -> Any:
+    """Declare one parameter per field of a config dataclass (defaults and docs from the
+    fields) and build the dataclass from the values given."""
+    return cls(**{f.name: declare(node, prefix + f.name, f.default, f.metadata.get("doc", ""))
+                  for f in dataclasses.fields(cls)})
+
+
+def declare_motor(node: Node, default: Motor) -> Motor:
+    """Parameters `<joint>.id`, `.direction`, `.zero_offset`, `.lower`, `.upper` of one joint."""
+    n = default.name
+    return Motor(
+        name=n,
+        servo_id=declare(node, f"{n}.id", default.servo_id, f"Dynamixel ID of {n}"),
+        direction=declare(node, f"{n}.direction", default.direction,
+                          "1 or -1: sign from servo counts to joint angle"),
+        zero_offset=declare(node, f"{n}.zero_offset", default.zero_offset,
+                            "counts at joint angle 0"),
+        lower=declare(node, f"{n}.lower", float(default.lower), "rad, lower goal limit"),
+        upper=declare(node, f"{n}.upper", float(default.upper), "rad, upper goal limit"),
+    )
+
+
+def open_bus(node: Node, ids: list[int]) -> tuple[DynamixelBus, EmulatedBus | None]:
+    """Parameters `port`, `baud`, `latency_timer` and `retries`; opens the bus (with port
+    `emulated`, on an emulated bus of servos `ids` started in a thread). Returns the open bus
+    and the emulator or None. Raises OSError or ValueError for a port that will not open."""
+    port = declare(node, "port", "/dev/ttyUSB0",
+                   f"serial device or pty path of the Dynamixel bus, or '{EMULATED}'")
+    baud = declare(node, "baud", 1_000_000, "bus baud rate (bps)")
+    latency = declare(node, "latency_timer", 16.0, "ms, the USB adapter's latency timer: "
+                      "replies are awaited 2x this + 2 ms beyond their transfer time")
+    retries = declare(node, "retries", 2, "extra attempts of a failed transaction")
+    emulator = None
+    if port == EMULATED:
+        emulator = EmulatedBus(ids).start()
+        node.get_logger().info(f"emulated Dynamixel bus with ids {ids} on {emulator.path}")
+        port = emulator.path
+    bus = DynamixelBus(port, baud, retries=retries, latency_ms=latency)
+    try:
+        bus.open()
+    except (OSError, ValueError):
+        if emulator is not None:
+            emulator.close()
+        raise
+    return bus, emulator
+
+
+def diagnostics(node: Node, reports: list[StatusReport]) -> DiagnosticArray:
+    """A DiagnosticArray stamped now, one DiagnosticStatus per report."""
+    msg = DiagnosticArray()
+    msg.header.stamp = node.get_clock().now().to_msg()
+    for r in reports:
+        msg.status.append(DiagnosticStatus(
+            level=bytes([r.level]), name=r.name, message=r.message, hardware_id=r.hardware_id,
+            values=[KeyValue(key=k, value=v) for k, v in r.values.items()]))
+    return msg
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def run(name: str, make_node: Callable[[], Any], args: list[str] | None = None,
+        threads: int = 1) -> None:
+    """Init, build the node, spin until SIGINT/SIGTERM or shutdown, and always end with the
+    node's `make_safe()` (torque off). SIGINT and SIGTERM raise KeyboardInterrupt in the main
+    thread, so no callback runs on a shut-down context. A bad port or parameter while building
+    the node exits with 1 and a one-line reason; an error while spinning keeps its traceback."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    try:
+        try:
+            node = make_node()
+        except (OSError, ValueError, ParameterException) as exc:
+            print(f"{name}: {exc}", file=sys.stderr)
+            raise SystemExit(1) from exc
+        executor = MultiThreadedExecutor(threads) if threads > 1 else SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.make_safe()
+            node.destroy_node()
+        rclpy.try_shutdown()
