@@ -127,8 +127,8 @@ class LearnerNode(Node):
         configured number of evaluations, or ROS shutdown (runs beside the executor's threads)."""
         evaluations = self.learner.evaluations
         while not self.stop.is_set() and rclpy.ok():
-            if not self._new_data.wait(0.2):
-                continue
+            if not self._new_data.wait(0.2) and not self.learner.pending:
+                continue  # (a resumed checkpoint may hold untrained steps: train them too)
             self._new_data.clear()
             self.publish_status(self.learner.train())
             if self.learner.evaluations > evaluations or self._save_requested.is_set():

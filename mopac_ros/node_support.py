@@ -86,7 +86,12 @@ class BackgroundExecutor:
 
     def _spin(self) -> None:
         while not self._stop.is_set() and self.executor.context.ok():
-            self.executor.spin_once(timeout_sec=0.05)
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self.executor.context.ok():  # a real error, not a shutdown race (Ctrl-C)
+                    raise
+                return
 
     def stop(self) -> None:
         self._stop.set()

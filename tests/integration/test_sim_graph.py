@@ -1,60 +1,133 @@
-"""The whole sim graph over real DDS: sim node + environment node + learner node learn valve
-rotation, faster than real time, and beat a random policy by a clear margin."""
+"""The main job end to end: `python -m bringup sim` (sim node rendering the camera, AprilTag
+tracker, recorder, learner, env node as separate processes over real DDS) learns valve rotation
+faster than real time and beats a random policy by a clear margin; its MCAP log opens with two
+independent readers, holds every step, and trains an agent offline that the learner node loads.
+
+The graph runs once per module; the tests read what it left in the run folder.
+"""
 
 from __future__ import annotations
 
 import csv
+import os
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
 
 import numpy as np
+import pytest
+import yaml
 
 from mopac_core.envs import make_env
-from tests.ros_helpers import NodeProcess, wait_until
+from mopac_ros import segments
+from tests.conftest import fresh_domain_id
+from tests.ros_helpers import NodeProcess, ros_env, wait_until
 
-# Short-budget MoPAC: the paper's robot settings (50-step episodes, 5 per epoch, MPR horizon
-# 2 -> 5) with fewer gradient steps and start states so that 6 epochs fit the CI budget.
-EPOCHS = 6
-LEARNER = {"algo": "mopac", "task": "OpenHandValve-v0", "epochs": EPOCHS, "seed": 1,
-           "use_sim_time": True, "plot": True,
-           "overrides": ["updates_per_step=10", "rollout_start_states=2000"]}
-SIM = {"render": False, "real_time_factor": 2.0, "joint_state_rate": 50.0, "seed": 1}
-ENV = {"use_sim_time": True, "episodes_per_epoch": 5, "eval_episodes": 2}
+# Epochs of the run; learning is asserted only at the full count (fewer: a quick smoke run of the
+# graph, the log and offline training while developing).
+EPOCHS = int(os.environ.get("SIM_GRAPH_EPOCHS", "8"))
+GRAPH_TIMEOUT = 2400  # s; ~8 min on an idle 2-core machine, ~20 min with other jobs beside it
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("sim") / "run"
+    cmd = [sys.executable, "-m", "bringup", "sim", "--run-dir", str(run),
+           "--set", f"learner.epochs={EPOCHS}", "--set", "learner.seed=1",
+           "--set", "sim.seed=1", "--set", "sim.camera_rate=2.0",
+           "--set", "sim.real_time_factor=3.0"]
+    result = subprocess.run(cmd, env=ros_env(fresh_domain_id()), capture_output=True, text=True,
+                            timeout=GRAPH_TIMEOUT, check=False)
+    assert result.returncode == 0, result.stdout[-6000:] + result.stderr[-3000:]
+    return run
 
 
 def random_returns(episodes: int = 30, seed: int = 0) -> np.ndarray:
     """Valve rotation (rad per 50-step episode) of uniformly random actions, same task code."""
     env = make_env("OpenHandValve-v0")
     rng = np.random.default_rng(seed)
-    returns = []
     env.reset(seed=seed)
+    returns = []
     for _ in range(episodes):
         env.reset()
         total, done = 0.0, False
         while not done:
             _, rew, term, trunc, _ = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
-            total += rew
-            done = term or trunc
+            total, done = total + rew, term or trunc
         returns.append(total)
     return np.array(returns)
 
 
-def test_sim_graph_learns_valve_rotation(ros_domain_id, tmp_path):
-    run = tmp_path / "run"
-    sim = NodeProcess("mopac_ros.sim", ros_domain_id, SIM)
-    env = NodeProcess("mopac_ros.env", ros_domain_id, ENV)
-    learner = NodeProcess("mopac_ros.learner", ros_domain_id, {**LEARNER, "run_dir": str(run)})
-    with sim, env, learner:
-        wait_until(lambda: not learner.alive(), 1500, interval=1.0,
-                   what=f"{EPOCHS} epochs\n--- env\n{env.output()[-3000:]}\n--- learner\n"
-                        f"{learner.output()[-3000:]}")
-        assert learner.proc.returncode == 0, learner.output()
-    with (run / "progress.csv").open() as f:
+def test_sim_profile_learns_valve_rotation(sim_run):
+    with (sim_run / "progress.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == EPOCHS
-    assert (run / "learning_curve.png").stat().st_size > 10_000
-    assert (run / "checkpoint.pt").exists()
+    assert (sim_run / "learning_curve.png").stat().st_size > 10_000
+    if EPOCHS < 8:
+        pytest.skip(f"SIM_GRAPH_EPOCHS={EPOCHS}: too short a run to learn in")
     learned = np.mean([float(r["eval/return"]) for r in rows[-2:]])
     baseline = random_returns()
     margin = baseline.mean() + 2.0 * baseline.std()
-    print(f"random {baseline.mean():.2f} +- {baseline.std():.2f} rad, learned {learned:.2f} rad; "
-          "per epoch: " + ", ".join(r["eval/return"][:5] for r in rows))
+    print(f"random {baseline.mean():.2f} +- {baseline.std():.2f} rad; learned {learned:.2f} rad; "
+          "per epoch " + ", ".join(f"{float(r['eval/return']):.2f}" for r in rows))
     assert learned > margin, (learned, baseline.mean(), baseline.std())
+
+
+def _mcap_folder(run: Path) -> Path:
+    folders = sorted(run.glob("mcap_*"))
+    assert len(folders) == 1, folders
+    return folders[0]
+
+
+def test_the_run_log_opens_with_rosbags_and_mcap_ros2_and_holds_every_step(sim_run):
+    from mcap_ros2.reader import read_ros2_messages
+    from rosbags.highlevel import AnyReader
+
+    folder = _mcap_folder(sim_run)
+    counts: Counter = Counter()
+    per_episode: Counter = Counter()
+    lengths: dict[int, int] = {}
+    with AnyReader([folder]) as reader:
+        topics = {c.topic for c in reader.connections}
+        for conn, _, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            counts[conn.topic] += 1
+            if conn.topic == "/mopac/transition":
+                per_episode[int(segments.from_msg(msg, segments.TRANSITION)["episode"][0])] += 1
+            elif conn.topic == "/mopac/episode":
+                values = {kv.key: kv.value for kv in msg.values}
+                lengths[int(values["episode"])] = int(values["length"])
+    for topic in ("/mopac/transition", "/mopac/observation", "/mopac/action", "/hand/command",
+                  "/hand/joint_states", "/valve/joint_states", "/camera/image_raw",
+                  "/object/visible", "/clock", "/mopac/episode", "/mopac/learner/status"):
+        assert counts[topic] > 0, (topic, sorted(topics))
+    assert len(lengths) >= EPOCHS * 7 - 1
+    assert {e: per_episode[e] for e in lengths} == lengths  # every step of every episode logged
+
+    mcap_counts: Counter = Counter()
+    for path in sorted(folder.glob("*.mcap")):
+        for item in read_ros2_messages(str(path)):
+            assert item.ros_msg is not None
+            mcap_counts[item.channel.topic] += 1
+    assert mcap_counts == counts
+
+    info = yaml.safe_load((folder / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+           for t in info["topics_with_message_count"]}
+    assert all(qos[topic] for topic in counts), qos
+
+
+def test_offline_training_on_the_run_warm_starts_the_learner_node(sim_run, tmp_path):
+    out = tmp_path / "offline"
+    subprocess.run([sys.executable, "-m", "mopac_ros.offline", "train", str(_mcap_folder(sim_run)),
+                    "--algo", "mopac", "--out", str(out), "--set", "updates_per_step=2",
+                    "--set", "rollout_start_states=200"], check=True, timeout=900)
+    online = tmp_path / "online"
+    with NodeProcess("mopac_ros.learner", fresh_domain_id(),
+                     {"init_from": str(out), "run_dir": str(online)}) as node:
+        wait_until(lambda: "warm-started" in node.output(), 120, what=node.output())
+    assert node.proc.returncode == 0, node.output()
+    steps = int(node.output().split("warm-started from")[1].split(":")[1].split()[0])
+    assert steps >= EPOCHS * 5 * 40, node.output()  # the run's training steps, minus missed ones
+    assert (online / "checkpoint.pt").exists()  # saved there on shutdown
