@@ -9,6 +9,7 @@ from collections import Counter
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 
 from mopac_ros import segments
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
@@ -52,6 +53,10 @@ def test_killed_learner_holds_the_hand_resumes_and_loses_no_logged_step(ros_doma
             wait_until(lambda: any(segments.from_msg(m)["valid"][0]
                                    for m in list(transitions)[restarted_at:]), 120,
                        what=f"valid steps after the restart\n{env.output()}")
+            before = (run / "checkpoint.pt").stat().st_mtime_ns
+            reply = probe.call(Trigger, "/mopac/save", Trigger.Request(), timeout=120)
+            assert reply.success, reply.message
+            assert (run / "checkpoint.pt").stat().st_mtime_ns > before
     # Exit order: env, sim, recorder (it drains and closes its file), then the probe.
     from rosbags.highlevel import AnyReader
 
