@@ -38,6 +38,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000, help="steps measured after warm-up")
     parser.add_argument("--deadline", type=float, default=0.04, help="action timeout (s)")
     parser.add_argument("--domain", type=int, default=77)
+    parser.add_argument("--no-training", action="store_true",
+                        help="baseline: the learner only acts (random warm-up never ends)")
     args = parser.parse_args()
     os.environ.update(ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
@@ -46,8 +48,10 @@ def main() -> None:
     with open(f"{run_dir}/graph.log", "w") as log:
         procs = [
             start("mopac_ros.sim", {"render": False, "real_time_factor": 1.0}, env, log),
-            start("mopac_ros.learner", {"algo": "mopac", "run_dir": f"{run_dir}/learner",
-                                        "use_sim_time": True, "plot": False}, env, log),
+            start("mopac_ros.learner", {
+                "algo": "mopac", "run_dir": f"{run_dir}/learner", "use_sim_time": True,
+                "plot": False, **({"overrides": "[random_steps=1000000000]"}
+                                  if args.no_training else {})}, env, log),
             start("mopac_ros.env", {"use_sim_time": True, "dt": 0.05,
                                     "action_timeout": args.deadline, "eval_episodes": 0,
                                     "wait_for_training": False, "home_time": 0.1}, env, log),
@@ -85,8 +89,9 @@ def main() -> None:
             rclpy.try_shutdown()
     steps = int(latest["step"]) - int(base["step"])
     missed = int(latest["missed_actions"]) - int(base["missed_actions"])
-    print(f"env at 20 Hz, deadline {args.deadline * 1e3:.0f} ms, MoPAC learner training "
-          f"in the background; last {latest['latency_samples']} actions:")
+    what = "only acting" if args.no_training else "training in the background"
+    print(f"env at 20 Hz, deadline {args.deadline * 1e3:.0f} ms, MoPAC learner {what}; "
+          f"last {latest['latency_samples']} actions:")
     print(f"  steps measured {steps} | missed deadlines {missed} | "
           f"p50 {latest['action_latency_p50_ms']} ms | p99 {latest['action_latency_p99_ms']} ms "
           f"| max {latest['action_latency_max_ms']} ms  (logs: {run_dir}/graph.log)")

@@ -9,7 +9,7 @@ ROS-free. A profile file looks like (every key but `nodes` optional; docs/bringu
     run_dir: runs/sim-${stamp}    # shared by the nodes as ${run_dir}
     shutdown_timeout: 10.0        # s per shutdown stage before SIGTERM, again before SIGKILL
     exit_when: {node: learner, exits: true}
-    env: {MUJOCO_GL: egl}
+    env: {FASTRTPS_DEFAULT_PROFILES_FILE: ${repo}/apriltag_tracker/config/fastdds_large_images.xml}
     nodes:
       - name: sim
         module: mopac_ros.sim     # python -m mopac_ros.sim --ros-args --params-file ...
@@ -30,6 +30,9 @@ from typing import Any
 import yaml
 
 CONFIG_DIR = Path(__file__).parent / "config"
+REPO_DIR = Path(__file__).resolve().parent.parent
+"""`${repo}`: the folder holding the project's packages (the repository root of a checkout; of
+an installed wheel, site-packages, where the packages' config files are installed too)."""
 PROFILES = ("sim", "real", "offline")
 
 # Shutdown stages, first to last: the controller stops commanding, actuators make the hardware
@@ -283,9 +286,9 @@ def flatten(params: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def resolve(profile: Profile, stamp: str) -> Profile:
-    """Substitute ${profile} and ${stamp} in run_dir (then made absolute), and these and
-    ${run_dir} in parameters, args, commands and env values."""
-    variables = {"profile": profile.name, "stamp": stamp}
+    """Substitute ${profile}, ${stamp} and ${repo} (REPO_DIR) in run_dir (then made absolute),
+    and these and ${run_dir} in parameters, args, commands and env values."""
+    variables = {"profile": profile.name, "stamp": stamp, "repo": str(REPO_DIR)}
     run_dir = _substitute(profile.run_dir, variables, "run_dir")
     variables["run_dir"] = str(Path(os.path.expanduser(run_dir)).absolute())
     nodes = []

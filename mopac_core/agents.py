@@ -5,6 +5,7 @@
     agent.train()                      all training due for the env steps observed so far
     agent.state_dict() / load_state_dict(state)
     agent.actor()                      a frozen copy of the acting policy for another thread
+    agent.actor_state()                the same as picklable weights; make_actor() rebuilds it
 
 `sac`   model-free SAC on D_env.
 `mbpo`  SAC on D_env u D_model, D_model filled with branched policy rollouts.
@@ -29,6 +30,7 @@ from mopac_core.ensemble import ProbabilisticEnsemble
 from mopac_core.model_rollout import ModelEnv, Rollout, policy_rollout
 from mopac_core.mppi import MPPIPlanner
 from mopac_core.mpr import model_predictive_rollouts
+from mopac_core.networks import TanhGaussianPolicy
 from mopac_core.sac import SAC
 from mopac_core.termination import TerminationFn
 
@@ -92,11 +94,17 @@ class Agent(ABC):
     def reset(self) -> None:  # noqa: B027 - optional hook, most agents keep no episode state
         """Called at the start of every episode (train or eval)."""
 
-    @abstractmethod
     def actor(self) -> Callable[[np.ndarray, bool], np.ndarray]:
         """(obs [o], deterministic) -> action: a copy of the current policy (or planner) that
         stays valid and consistent while this agent trains in another thread. Random warm-up
         actions are not included: `act` adds them."""
+        return make_actor(self.cfg, self.obs_dim, self.act_dim, self.actor_state(),
+                          getattr(self, "model_env", None) and self.model_env.terminated)
+
+    @abstractmethod
+    def actor_state(self) -> dict[str, Any]:
+        """Copies of what acting needs (weights, plan horizon), picklable: `make_actor` turns it
+        into an actor in this or another process."""
 
     @abstractmethod
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
@@ -131,13 +139,8 @@ class SACAgent(Agent):
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         return self.sac.act(obs, deterministic)
 
-    def actor(self) -> Callable[[np.ndarray, bool], np.ndarray]:
-        policy = copy.deepcopy(self.sac.policy)
-
-        @torch.no_grad()
-        def act(obs: np.ndarray, deterministic: bool) -> np.ndarray:
-            return policy(torch.as_tensor(obs, dtype=torch.float32), deterministic)[0].numpy()
-        return act
+    def actor_state(self) -> dict[str, Any]:
+        return {"policy": copy.deepcopy(self.sac.policy.state_dict())}
 
     def _batch(self):
         return self.env_buffer.sample(self.cfg.sac.batch_size, self.rng)
@@ -249,11 +252,9 @@ class MBRLAgent(_ModelBased, Agent):
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         return self.planner.act(obs, rollout_horizon(self.cfg.rollout_horizon, self.epoch))
 
-    def actor(self) -> Callable[[np.ndarray, bool], np.ndarray]:
-        model_env = ModelEnv(copy.deepcopy(self.model), self.model_env.terminated)
-        planner = MPPIPlanner(model_env, self.act_dim, self.cfg.sac.gamma, self.cfg.mppi)
-        horizon = rollout_horizon(self.cfg.rollout_horizon, self.epoch)
-        return lambda obs, deterministic: planner.act(np.asarray(obs, np.float32), horizon)
+    def actor_state(self) -> dict[str, Any]:
+        return {"model": copy.deepcopy(self.model.state_dict()),
+                "horizon": rollout_horizon(self.cfg.rollout_horizon, self.epoch)}
 
     def _train(self, new_steps: int, model_rounds: int) -> dict[str, float]:
         return self._fit_model() if model_rounds else {}
@@ -266,6 +267,27 @@ class MBRLAgent(_ModelBased, Agent):
         super().load_state_dict(state)
         self.model.load_checkpoint(state["model"])
         self.planner.plan = state["plan"]
+
+
+def make_actor(cfg: AgentConfig, obs_dim: int, act_dim: int, state: dict[str, Any],
+               termination: TerminationFn | None = None
+               ) -> Callable[[np.ndarray, bool], np.ndarray]:
+    """An actor (obs [o], deterministic) -> action from an agent's `actor_state()`: the SAC
+    policy, or for MBRL an MPPI planner on the model (`termination` needed)."""
+    if "policy" in state:
+        policy = TanhGaussianPolicy(obs_dim, act_dim, cfg.sac.hidden)
+        policy.load_state_dict(state["policy"])
+
+        @torch.no_grad()
+        def act(obs: np.ndarray, deterministic: bool) -> np.ndarray:
+            return policy(torch.as_tensor(obs, dtype=torch.float32), deterministic)[0].numpy()
+        return act
+    model = ProbabilisticEnsemble(obs_dim, act_dim, cfg.model)
+    model.load_state_dict(state["model"])
+    if termination is None:
+        raise ValueError("an MBRL actor needs the task's termination function")
+    planner = MPPIPlanner(ModelEnv(model, termination), act_dim, cfg.sac.gamma, cfg.mppi)
+    return lambda obs, deterministic: planner.act(np.asarray(obs, np.float32), state["horizon"])
 
 
 def make_agent(obs_dim: int, act_dim: int, cfg: AgentConfig, termination: TerminationFn,

@@ -174,6 +174,9 @@ class SimNode(Node):
         if not self.crane_done.wait(self.config.crane_timeout):
             response.success, response.message = False, "crane reset timed out"
             return response
+        if not self._running:
+            response.success, response.message = False, "the sim is shutting down"
+            return response
         state = self.sim.crane.state
         response.success, response.message = state == "idle", f"crane {state}"
         return response
@@ -297,9 +300,11 @@ class SimNode(Node):
         self.diag_pub.publish(array)
 
     def shutdown(self) -> None:
-        """Stop the physics thread and leave the simulated servos torque-off."""
+        """Stop the physics thread, answer a waiting /crane/reset (so its executor thread ends)
+        and leave the simulated servos torque-off."""
         self._running = False
         self._thread.join(5.0)
+        self.crane_done.set()
         with self.lock:
             self.sim.enable(False)
 

@@ -11,12 +11,14 @@ apriltag_tracker:
     image_reliable: false
     tag_ids: [0]
     tag_size: 0.0288              # m: mopac_ros.hand_model.model.TAG_SIZE
+    quad_decimate: 1.0            # 320x240 frames: the tag is ~30 px, too small to decimate
     # T_palm_camera of tag_cam's optical frame; the palm frame has its origin at the palm's
     # crane hole and the world's axes (docs/simulation.md). x y z (m), qx qy qz qw.
-    camera_in_palm: [0.1, 0.0, -0.367, -0.119441471, -0.119441471, 0.696946006, 0.696946006]
-    # T_apple_tag: the card's outer face 3.7 cm below the apple's centre; this tracker's tag
-    # frame (z out of the face, i.e. down) is the MJCF `tag` site turned 180 degrees about y.
-    tag_in_object: [0.0, 0.0, -0.037, 0.0, 1.0, 0.0, 0.0]
+    camera_in_palm: [0.1, 0.0, -0.391, -0.119441471, -0.119441471, 0.696946006, 0.696946006]
+    # T_apple_tag: the tag card's outer face 6.1 cm below the apple's centre (on a post); this
+    # tracker's tag frame (z out of the face, i.e. down) is the MJCF `tag` site turned 180
+    # degrees about y.
+    tag_in_object: [0.0, 0.0, -0.061, 0.0, 1.0, 0.0, 0.0]
     palm_axis: [0.0, 0.0, 1.0]
     angle_reference: [1.0, 0.0, 0.0]
     palm_frame_id: palm

@@ -43,7 +43,7 @@
   <worldbody>
     <body name="palm" pos="0 0 0.45" childclass="hand">
       <geom name="palm" type="cylinder" size="0.056 0.014" pos="0 0 0.024" mass="0.3"/>
-      <site name="crane_hole" pos="0 0 0.008" size="0.004"/>
+      <site name="crane_hole" pos="0 0 0.008" size="0.004" group="4"/>
       <body name="pair_spool" pos="-0.02 0.03 0.043"><joint name="pair_spool" class="spool"/><geom class="spool"/></body>
       <body name="finger_spool" pos="0 0.03 0.043"><joint name="finger_spool" class="spool"/><geom class="spool"/></body>
       <body name="thumb_spool" pos="0.02 0.03 0.043"><joint name="thumb_spool" class="spool"/><geom class="spool"/></body>

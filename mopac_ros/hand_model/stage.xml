@@ -15,7 +15,7 @@
     <geom name="floor" type="plane" size="1 1 0.01" material="grid" contype="2" conaffinity="2"/>
     <light name="under" pos="0.05 0 0.05" dir="0 0 1" castshadow="false" diffuse="0.6 0.6 0.6"/>
     <light name="top" pos="0 0 1.2" dir="0 0 -1" castshadow="false" diffuse="0.4 0.4 0.4"/>
-    <camera name="tag_cam" pos="0.1 0 0.091" xyaxes="0 1 0 0.943 0 0.333" fovy="45"/>
+    <camera name="tag_cam" pos="0.1 0 0.067" xyaxes="0 1 0 0.943 0 0.333" fovy="45"/>
     <camera name="side" pos="0.35 -0.35 0.5" xyaxes="0.707 0.707 0 -0.1 0.1 0.99" fovy="40"/>
   </worldbody>
 </mujoco>

@@ -28,11 +28,13 @@ from apriltag_tracker.transforms import (
 )
 from mopac_ros.hand_model.model import TAG_SIZE
 from mopac_ros.hand_sim import HandSim
+from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 
 SIM_PARAMS_FILE = Path(__file__).parents[2] / "apriltag_tracker" / "config" / "tracker_sim.yaml"
 SIM_PARAMS = yaml.safe_load(SIM_PARAMS_FILE.read_text())["apriltag_tracker"]["ros__parameters"]
 WIDTH, HEIGHT = 640, 480
+SIM_LIMITS = [SIM_MOTOR_LIMITS[name] for name in MOTOR_NAMES]
 
 
 @pytest.fixture(scope="module")
@@ -61,21 +63,22 @@ def place_apple(sim: HandSim, turn: float, drop: float = 0.0) -> None:
     mujoco.mj_forward(sim.model, sim.data)
 
 
-def sim_tracker(sim: HandSim) -> ObjectTracker:
+def sim_tracker(sim: HandSim, width: int = WIDTH, height: int = HEIGHT) -> ObjectTracker:
     """The pipeline configured like the node with tracker_sim.yaml, the sim camera's intrinsics."""
-    fx, fy, cx, cy = sim.camera_intrinsics(WIDTH, HEIGHT)
+    fx, fy, cx, cy = sim.camera_intrinsics(width, height)
     calibration = CameraCalibration(
-        WIDTH, HEIGHT, np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]),
+        width, height, np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]),
         camera_in_palm=pose_from_vector(SIM_PARAMS["camera_in_palm"]))
     config = PipelineConfig(
-        detector=DetectorConfig(tag_ids=SIM_PARAMS["tag_ids"], tag_size=SIM_PARAMS["tag_size"]),
+        detector=DetectorConfig(tag_ids=SIM_PARAMS["tag_ids"], tag_size=SIM_PARAMS["tag_size"],
+                                quad_decimate=SIM_PARAMS["quad_decimate"]),
         tag_in_object={SIM_PARAMS["tag_ids"][0]: pose_from_vector(SIM_PARAMS["tag_in_object"])},
         palm_axis=SIM_PARAMS["palm_axis"], angle_reference=SIM_PARAMS["angle_reference"])
     return ObjectTracker(config, calibration)
 
 
-def gray_frame(sim: HandSim) -> np.ndarray:
-    return cv2.cvtColor(sim.render(WIDTH, HEIGHT), cv2.COLOR_RGB2GRAY)
+def gray_frame(sim: HandSim, width: int = WIDTH, height: int = HEIGHT) -> np.ndarray:
+    return cv2.cvtColor(sim.render(width, height), cv2.COLOR_RGB2GRAY)
 
 
 def pose_errors(pose: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
@@ -121,6 +124,43 @@ def test_apple_turned_two_full_turns_below_the_hand(sim):
         assert position_error <= 0.005 and rotation_error <= 2.0
         angles.append(result.palm_angle)
     np.testing.assert_allclose(np.array(angles) - angles[0], turns, atol=np.radians(2.0))
+
+
+GAIT = [(0.0, 0.6, 0.0, 0.0), (0.5, 0.6, 0.0, 0.0)] + [
+    (0.5, 0.6, 0.6, 0.6), (0.5, 0.0, 0.6, 0.6), (-0.5, 0.0, 0.6, 0.6), (-0.5, 0.6, 0.6, 0.6),
+    (-0.5, 0.6, 0.0, 0.0), (0.5, 0.6, 0.0, 0.0)] * 8
+"""Servo goals (rad) of an open-loop finger gait: the apple handed between the power pair and
+the precision fingers while the pair twists (it turns the apple several radians)."""
+
+
+@pytest.mark.parametrize("actions", ["gait", "random"])
+def test_the_tracker_sees_the_apple_held_in_a_gaiting_episode(sim, actions):
+    """Fingertips cradle the apple's underside; the tag on its post stays in view. Frames at
+    the sim profile's 320x240, 2 per 0.2 s action, counted while the apple is held (its centre
+    less than the task's 5 cm drop distance below the start grasp)."""
+    sim.reset()
+    tracker = sim_tracker(sim, 320, 240)
+    rng = np.random.default_rng(1)
+    start_z = sim.object_pose()[0][2]
+    held, errors = 0, []
+    for goals in GAIT[:50]:
+        sim.set_goals(goals if actions == "gait" else rng.uniform(*zip(*SIM_LIMITS)))
+        for _ in range(2):
+            sim.step(0.1)
+            if sim.object_pose()[0][2] < start_z - 0.05:
+                continue
+            held += 1
+            result = tracker.process(gray_frame(sim, 320, 240), sim.time)
+            if result.visible:
+                errors.append(pose_errors(result.pose, truth_in_palm(sim)))
+    errors = np.array(errors)
+    good = (errors[:, 0] <= 0.005) & (errors[:, 1] <= 5.0)
+    print(f"{actions}: the apple held in {held} frames, seen in {len(errors)}, {good.sum()} of "
+          f"them within 5 mm and 5 deg (a quarter of the pixels of the 640x480 tests)")
+    assert held >= 50 and good.sum() >= 0.8 * held
+    # Near-frontal views of the small tag at 320x240 can take the wrong solution of the planar
+    # ambiguity (~38 deg off, which the 6.1 cm post turns into ~4 cm): rare, not absent.
+    assert len(errors) - good.sum() <= 0.05 * held
 
 
 def test_no_detection_in_the_valve_scene_without_a_tag():

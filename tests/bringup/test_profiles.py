@@ -144,6 +144,22 @@ def test_run_dir_stamp_and_profile_substitution(tmp_path, monkeypatch):
     assert p.run_dir == str(tmp_path / "runs" / "demo-20260101-000000")
 
 
+def test_repo_substitution_names_the_project_folder_wherever_bringup_starts(tmp_path,
+                                                                            monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    f = tmp_path / "p.yaml"
+    xml = "${repo}/apriltag_tracker/config/fastdds_large_images.xml"
+    f.write_text(yaml.safe_dump(profile_of(env={"FASTRTPS_DEFAULT_PROFILES_FILE": xml}, nodes=[
+        {"name": "a", "module": "m", "role": "sensor", "args": ["${repo}/bringup"],
+         "parameters": {"file": "${repo}/apriltag_tracker/config/tracker_sim.yaml"}}])))
+    p = load_profile(f)
+    root = Path(__file__).resolve().parents[2]
+    assert Path(p.env["FASTRTPS_DEFAULT_PROFILES_FILE"]).is_file()
+    assert Path(p.env["FASTRTPS_DEFAULT_PROFILES_FILE"]).parent.parent.parent == root
+    assert p.node("a").args == [str(root / "bringup")]
+    assert Path(p.node("a").parameters["file"]).is_file()
+
+
 def test_params_document_is_ros_parameters_for_any_node_name():
     p = parse_profile(profile_of(use_sim_time=True, nodes=[
         {"name": "sim", "module": "m", "role": "actuator",

@@ -28,6 +28,7 @@ from tests.ros_helpers import NodeProcess, ros_env, wait_until
 # graph, the log and offline training while developing).
 EPOCHS = int(os.environ.get("SIM_GRAPH_EPOCHS", "8"))
 GRAPH_TIMEOUT = 2400  # s; ~8 min on an idle 2-core machine, ~20 min with other jobs beside it
+pytestmark = pytest.mark.timeout(GRAPH_TIMEOUT + 600)  # the module's graph runs in a test's setup
 
 
 @pytest.fixture(scope="module")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import cv2
+import mujoco
 import numpy as np
 import pytest
 
@@ -53,3 +54,23 @@ def test_the_tag_counts_as_visible_in_the_grasp_and_not_on_the_floor(sim):
     sim.set_goals(np.zeros(4))
     sim.step(2.0)
     assert not sim.tag_visible() and not sim.read().object_visible
+
+
+def test_sites_are_not_drawn_in_camera_frames(sim):
+    """The `tag` site (and the crane's) are bookkeeping points, not things a camera sees."""
+    sim.reset()
+    assert mujoco.MjvOption().sitegroup[sim.model.site("tag").group] == 0
+    frame = sim.render(320, 240)
+    renderer = mujoco.Renderer(sim.model, 240, 320)
+    try:
+        option = mujoco.MjvOption()
+        option.sitegroup[:] = 0
+        renderer.update_scene(sim.data, camera="tag_cam", scene_option=option)
+        without_sites = renderer.render()
+        option.sitegroup[:] = 1
+        renderer.update_scene(sim.data, camera="tag_cam", scene_option=option)
+        with_sites = renderer.render()
+    finally:
+        renderer.close()
+    assert np.array_equal(frame, without_sites)
+    assert not np.array_equal(frame, with_sites)  # the tag site is in view when drawn
