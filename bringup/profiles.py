@@ -33,7 +33,7 @@ CONFIG_DIR = Path(__file__).parent / "config"
 REPO_DIR = Path(__file__).resolve().parent.parent
 """`${repo}`: the folder holding the project's packages (the repository root of a checkout; of
 an installed wheel, site-packages, where the packages' config files are installed too)."""
-PROFILES = ("sim", "real", "offline")
+PROFILES = ("sim", "real", "offline", "sim_gaiting")
 
 # Shutdown stages, first to last: the controller stops commanding, actuators make the hardware
 # safe, the learner saves, sensors stop, and the recorder, last, logs all of it.

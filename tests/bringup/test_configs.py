@@ -23,8 +23,9 @@ def test_profile_loads_and_its_modules_exist(name, tmp_path):
 
 
 def test_shipped_profiles_are_the_designed_graphs(tmp_path):
-    sim, real, offline = (load_profile(CONFIG_DIR / f"{n}.yaml", run_dir=str(tmp_path))
-                          for n in PROFILES)
+    sim, real, offline, gaiting = (load_profile(CONFIG_DIR / f"{n}.yaml", run_dir=str(tmp_path))
+                                   for n in PROFILES)
+    assert {n.module for n in gaiting.nodes} == {n.module for n in sim.nodes}
     assert {n.module for n in sim.nodes} == {
         "mopac_ros.sim", "apriltag_tracker.tracker", "mopac_ros.env", "mopac_ros.learner",
         "mopac_ros.recorder"}
