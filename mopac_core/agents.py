@@ -5,7 +5,7 @@
     agent.train()                      all training due for the env steps observed so far
     agent.state_dict() / load_state_dict(state)
     agent.actor()                      a frozen copy of the acting policy for another thread
-    agent.actor_state()                the same as picklable weights; make_actor() rebuilds it
+    agent.actor_state()                the same as picklable weights; Actor(...) rebuilds it
 
 `sac`   model-free SAC on D_env.
 `mbpo`  SAC on D_env u D_model, D_model filled with branched policy rollouts.
@@ -98,13 +98,13 @@ class Agent(ABC):
         """(obs [o], deterministic) -> action: a copy of the current policy (or planner) that
         stays valid and consistent while this agent trains in another thread. Random warm-up
         actions are not included: `act` adds them."""
-        return make_actor(self.cfg, self.obs_dim, self.act_dim, self.actor_state(),
-                          getattr(self, "model_env", None) and self.model_env.terminated)
+        return Actor(self.cfg, self.obs_dim, self.act_dim, self.actor_state(),
+                     getattr(self, "model_env", None) and self.model_env.terminated)
 
     @abstractmethod
     def actor_state(self) -> dict[str, Any]:
-        """Copies of what acting needs (weights, plan horizon), picklable: `make_actor` turns it
-        into an actor in this or another process."""
+        """Copies of what acting needs (weights, plan horizon), picklable: `Actor` turns it into
+        an actor in this or another process."""
 
     @abstractmethod
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
@@ -269,25 +269,38 @@ class MBRLAgent(_ModelBased, Agent):
         self.planner.plan = state["plan"]
 
 
-def make_actor(cfg: AgentConfig, obs_dim: int, act_dim: int, state: dict[str, Any],
-               termination: TerminationFn | None = None
-               ) -> Callable[[np.ndarray, bool], np.ndarray]:
-    """An actor (obs [o], deterministic) -> action from an agent's `actor_state()`: the SAC
-    policy, or for MBRL an MPPI planner on the model (`termination` needed)."""
-    if "policy" in state:
-        policy = TanhGaussianPolicy(obs_dim, act_dim, cfg.sac.hidden)
-        policy.load_state_dict(state["policy"])
+class Actor:
+    """Acting from an agent's `actor_state()` in this or another process: the SAC policy, or for
+    MBRL an MPPI planner on the model (`termination` needed). `load(state)` takes newer weights
+    into the same modules (cheap: no new networks)."""
 
-        @torch.no_grad()
-        def act(obs: np.ndarray, deterministic: bool) -> np.ndarray:
-            return policy(torch.as_tensor(obs, dtype=torch.float32), deterministic)[0].numpy()
-        return act
-    model = ProbabilisticEnsemble(obs_dim, act_dim, cfg.model)
-    model.load_state_dict(state["model"])
-    if termination is None:
-        raise ValueError("an MBRL actor needs the task's termination function")
-    planner = MPPIPlanner(ModelEnv(model, termination), act_dim, cfg.sac.gamma, cfg.mppi)
-    return lambda obs, deterministic: planner.act(np.asarray(obs, np.float32), state["horizon"])
+    def __init__(self, cfg: AgentConfig, obs_dim: int, act_dim: int, state: dict[str, Any],
+                 termination: TerminationFn | None = None):
+        self.policy: TanhGaussianPolicy | None = None
+        self.planner: MPPIPlanner | None = None
+        if "policy" in state:
+            self.policy = TanhGaussianPolicy(obs_dim, act_dim, cfg.sac.hidden)
+        else:
+            if termination is None:
+                raise ValueError("an MBRL actor needs the task's termination function")
+            model = ProbabilisticEnsemble(obs_dim, act_dim, cfg.model)
+            self.planner = MPPIPlanner(ModelEnv(model, termination), act_dim, cfg.sac.gamma,
+                                       cfg.mppi)
+        self.load(state)
+
+    def load(self, state: dict[str, Any]) -> None:
+        if self.policy is not None:
+            self.policy.load_state_dict(state["policy"])
+        else:
+            self.planner.model_env.model.load_state_dict(state["model"])
+            self.horizon = state["horizon"]
+
+    @torch.no_grad()
+    def __call__(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+        if self.policy is not None:
+            obs_t = torch.as_tensor(obs, dtype=torch.float32)
+            return self.policy(obs_t, deterministic)[0].numpy()
+        return self.planner.act(np.asarray(obs, np.float32), self.horizon)
 
 
 def make_agent(obs_dim: int, act_dim: int, cfg: AgentConfig, termination: TerminationFn,

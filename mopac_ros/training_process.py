@@ -26,9 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from mopac_core.agents import Actor
 from mopac_ros.learning import Learner, LearnerConfig
-
-Actor = Callable[[np.ndarray, bool], np.ndarray]
 
 
 def _status(learner: Learner) -> dict[str, Any]:
@@ -121,7 +120,9 @@ class TrainingProcess:
         self.agent_cfg = ready["agent_config"]
         self.task, self.run_dir = cfg.task, cfg.run_dir
         self.status: dict[str, Any] = ready["status"]
-        self._actor = self._make_actor(ready["actor"])
+        # Two actors: new weights go into the idle one, which then becomes the acting one.
+        self._actors = [self._make_actor(ready["actor"]), self._make_actor(ready["actor"])]
+        self._actor = self._actors[0]
         self._rng = np.random.default_rng(cfg.seed + 1)
         self._send_lock = threading.Lock()
         self._saved = threading.Condition()
@@ -132,11 +133,9 @@ class TrainingProcess:
         self._reader.start()
 
     def _make_actor(self, state: dict[str, Any]) -> Actor:
-        from mopac_core.agents import make_actor
         from mopac_core.termination import termination_fn
 
-        return make_actor(self.agent_cfg, self.obs_dim, self.act_dim, state,
-                          termination_fn(self.task))
+        return Actor(self.agent_cfg, self.obs_dim, self.act_dim, state, termination_fn(self.task))
 
     def _read(self) -> None:
         while True:
@@ -147,7 +146,9 @@ class TrainingProcess:
                 self.done.set()
                 return
             if kind == "actor":
-                self._actor = self._make_actor(payload)
+                idle = self._actors[1] if self._actor is self._actors[0] else self._actors[0]
+                idle.load(payload)
+                self._actor = idle
             elif kind == "status":
                 self.status = payload
             elif kind == "saved":
