@@ -41,6 +41,10 @@ class LearnerNodeConfig:
     """write run_dir/learning_curve.png after every evaluation"""
     train_niceness: int = 10
     """nice increment of the training process, so acting wins the CPU on a busy machine"""
+    train_when_idle: float = 0.0
+    """> 0: train only after no transition came for this many seconds (wall), i.e. while the env
+    node holds the hand at an epoch end (`wait_for_training`): the paper's robot protocol,
+    training never competes with acting; 0: train as data arrives"""
 
 
 class LearnerNode(Node):
@@ -48,8 +52,9 @@ class LearnerNode(Node):
         super().__init__("mopac_learner")
         cfg = declare_config(self, LearnerConfig)
         self.node_cfg = declare_config(self, LearnerNodeConfig)
-        self.trainer = TrainingProcess(cfg, self.node_cfg.init_from, self.node_cfg.train_niceness,
-                                       self.node_cfg.plot, log=self.get_logger().info)
+        self.trainer = TrainingProcess(
+            cfg, self.node_cfg.init_from, self.node_cfg.train_niceness, self.node_cfg.plot,
+            log=self.get_logger().info, train_when_idle=self.node_cfg.train_when_idle)
         self.algo = cfg.algo
         self.session = uuid.uuid4().hex[:8]  # tells the env node this is a new learner process
         self.actions = 0

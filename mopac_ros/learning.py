@@ -146,6 +146,12 @@ class Learner:
         self._inbox.append({k: np.array(v, np.float64).ravel() for k, v in segments.items()})
         return True
 
+    def ingest(self) -> None:
+        """Move queued transitions into D_env and the episode bookkeeping now, without training
+        (so evaluations are logged as they end even while training waits)."""
+        with self._lock:
+            self._drain()
+
     def _drain(self) -> None:
         """Move queued transitions into the agent (caller holds the lock)."""
         while self._inbox:

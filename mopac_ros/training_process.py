@@ -56,8 +56,10 @@ def _plot(learner: Learner) -> None:
         plot_runs([learner.run_dir], learner.run_dir / "learning_curve.png")
 
 
-def _serve(conn, cfg_fields: dict[str, Any], init_from: str, niceness: int, plot: bool) -> None:
-    """The child: observe, train, report, checkpoint, until told to stop or the pipe closes."""
+def _serve(conn, cfg_fields: dict[str, Any], init_from: str, niceness: int, plot: bool,
+           train_when_idle: float) -> None:
+    """The child: observe, train, report, checkpoint, until told to stop or the pipe closes.
+    With `train_when_idle` > 0 it trains only once no transition came for that many seconds."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if niceness:
         os.nice(niceness)
@@ -67,21 +69,26 @@ def _serve(conn, cfg_fields: dict[str, Any], init_from: str, niceness: int, plot
                          "act_dim": learner.cfg.act_dim, "agent_config": learner.agent_cfg,
                          "actor": agent.actor_state(), "status": _status(learner)}))
     evaluations, saves, stopping = learner.evaluations, 0, False
+    last_data = time.monotonic()
     while not stopping:
+        idle_in = train_when_idle - (time.monotonic() - last_data)
         try:
-            if conn.poll(0 if learner.pending else 0.2):
+            if conn.poll(max(0.0, min(idle_in, 0.2)) if learner.pending else 0.2):
                 while conn.poll():
                     kind, payload = conn.recv()
                     if kind == "transition":
                         learner.observe(payload)
+                        last_data = time.monotonic()
                     elif kind == "save":
                         saves += 1
                     elif kind == "stop":
                         stopping = True
+                learner.ingest()
         except (EOFError, OSError):  # the acting process is gone
             learner.finish()
             return
-        if learner.train():
+        idle = time.monotonic() - last_data >= train_when_idle
+        if (idle or stopping) and learner.train():
             conn.send(("actor", agent.actor_state()))
         if stopping or learner.done:
             learner.finish()
@@ -103,11 +110,11 @@ class TrainingProcess:
 
     def __init__(self, cfg: LearnerConfig, init_from: str = "", niceness: int = 10,
                  plot: bool = True, log: Callable[[str], None] = print,
-                 start_timeout: float = 600.0):
+                 start_timeout: float = 600.0, train_when_idle: float = 0.0):
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self.process = ctx.Process(target=_serve, name="mopac-trainer", args=(
-            child, dataclasses.asdict(cfg), init_from, niceness, plot))
+            child, dataclasses.asdict(cfg), init_from, niceness, plot, train_when_idle))
         self.process.start()
         child.close()
         self.log = log

@@ -18,7 +18,7 @@ nodes:
     parameters:
       use_sim_time: false      # the sim publishes /clock
       scene: valve
-      real_time_factor: 2.0    # sim s per wall s
+      real_time_factor: 3.0    # sim s per wall s
       render: true             # camera images for the tracker
       camera_rate: 10.0        # Hz (sim time)
       image_width: 320
@@ -49,9 +49,11 @@ nodes:
       # 2 -> 5) with 10 instead of 20 gradient steps per env step and 2,000 instead of 10,000
       # MPR start states: learns the valve in ~5 epochs, ~1-2 min of training per epoch on 2 cores.
       overrides: [updates_per_step=10, rollout_start_states=2000]
+      train_when_idle: 0.5       # s: train while the env holds at epoch ends (paper's protocol)
   - name: env
     module: mopac_ros.env
     role: controller
     parameters:
       scene: valve
       transition_subscribers: 2   # the learner and the recorder
+      action_timeout: 0.15        # s (sim): 50 ms of wall time at the default 3x real time

@@ -70,5 +70,6 @@ def test_killed_learner_holds_the_hand_resumes_and_loses_no_logged_step(ros_doma
             else:
                 values = {kv.key: kv.value for kv in msg.values}
                 lengths[int(values["episode"])] = int(values["length"])
-    assert sum(per_episode.values()) == len(transitions)  # what the env sent, all logged
+    assert sum(per_episode.values()) >= len(transitions)  # all the probe got (it may miss the
+    # env's very last message at shutdown; the recorder, stopped after the env, does not)
     assert {e: per_episode[e] for e in lengths} == lengths
