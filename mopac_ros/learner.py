@@ -135,6 +135,7 @@ def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = LearnerNode()
     executor = BackgroundExecutor(node)
+    node.get_logger().info("ready: acting on /mopac/observation")
     code = 0
     try:
         while rclpy.ok() and not node.trainer.done.wait(0.2):

@@ -19,6 +19,8 @@ nodes:
       use_sim_time: false      # the sim publishes /clock
       scene: valve
       real_time_factor: 3.0    # sim s per wall s
+      joint_state_rate: 50.0   # Hz (sim time): the contract's minimum; at 3x real time that is
+                               # still 150 messages/s per topic for the env node to take in
       render: true             # camera images for the tracker
       camera_rate: 10.0        # Hz (sim time)
       image_width: 320
@@ -57,3 +59,4 @@ nodes:
       scene: valve
       transition_subscribers: 2   # the learner and the recorder
       action_timeout: 0.15        # s (sim): 50 ms of wall time at the default 3x real time
+      eval_episodes: 2            # deterministic episodes after each epoch's 5 training ones

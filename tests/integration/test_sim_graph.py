@@ -124,11 +124,13 @@ def test_offline_training_on_the_run_warm_starts_the_learner_node(sim_run, tmp_p
     subprocess.run([sys.executable, "-m", "mopac_ros.offline", "train", str(_mcap_folder(sim_run)),
                     "--algo", "mopac", "--out", str(out), "--set", "updates_per_step=2",
                     "--set", "rollout_start_states=200"], check=True, timeout=900)
+    with (sim_run / "progress.csv").open() as f:
+        learned_online = int(list(csv.DictReader(f))[-1]["env_steps"])
     online = tmp_path / "online"
     with NodeProcess("mopac_ros.learner", fresh_domain_id(),
                      {"init_from": str(out), "run_dir": str(online)}) as node:
-        wait_until(lambda: "warm-started" in node.output(), 120, what=node.output())
+        wait_until(lambda: "ready: acting" in node.output(), 300, what=node.output())
     assert node.proc.returncode == 0, node.output()
     steps = int(node.output().split("warm-started from")[1].split(":")[1].split()[0])
-    assert steps >= EPOCHS * 5 * 40, node.output()  # the run's training steps, minus missed ones
+    assert steps >= learned_online, node.output()  # every learning step of the run, from the log
     assert (online / "checkpoint.pt").exists()  # saved there on shutdown
