@@ -51,7 +51,8 @@ nodes:
       # 2 -> 5) with 10 instead of 20 gradient steps per env step and 2,000 instead of 10,000
       # MPR start states: learns the valve in ~5 epochs, ~1-2 min of training per epoch on 2 cores.
       overrides: [updates_per_step=10, rollout_start_states=2000]
-      train_when_idle: 0.5       # s: train while the env holds at epoch ends (paper's protocol)
+      train_when_idle: 2.0       # s without data: train while the env holds at epoch ends (the
+                                 # paper's protocol); longer than any gap within an epoch
   - name: env
     module: mopac_ros.env
     role: controller

@@ -1,0 +1,424 @@
+"""Sample-efficiency study: every algorithm on the same tasks, seeds and env-step budget.
+
+    python -m mopac_core bench tasks --tasks valve,knob --algos mopac,mbpo,sac --seeds 3 \
+        --steps 2500 --out runs/study [--set key=value ...] [--jobs 1]
+    python -m mopac_core bench random --tasks gaiting --episodes 20
+
+One run folder per (task, algo, seed) at OUT/TASK/ALGO/seedS, trained by the ordinary Trainer:
+a finished run is skipped, a partial one continues from its checkpoint (Trainer.resume), so an
+interrupted study is continued by running the same command again. After the runs, OUT holds
+summary.csv, summary.md and one learning-curve PNG per task (TASK.png).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from mopac_core.config import ALGOS, AgentConfig, apply_override, preset, to_dict
+from mopac_core.plot import load_curve
+
+
+@dataclass(frozen=True)
+class Task:
+    env: str
+    """Gymnasium id"""
+    threshold: float | None
+    """eval return (mean of the eval episodes of one epoch) that counts as solved"""
+    why: str = ""
+    """how the threshold was chosen"""
+
+
+# Thresholds fixed before any learning result was looked at, from scripted and random episodes
+# of the simulated hand (returns are rad of object rotation per 50-step episode).
+TASKS: dict[str, Task] = {
+    "valve": Task("OpenHandValve-v0", 4.0,
+                  "scripted gait 7.1-7.7 rad; random actions -2.7..2.7 rad (40 episodes of "
+                  "`bench random`: max 2.57): 4.0 is well above any random episode and about "
+                  "half of the scripted gait"),
+    "knob": Task("OpenHandKnob-v0", 1.5,
+                 "scripted gait ~3.1 rad; random actions: max |return| 0.49 rad over 40 "
+                 "episodes (`bench random`): 1.5 is three times the best random episode and "
+                 "about half of the scripted gait"),
+    "gaiting": Task("OpenHandGaiting-v0", 2.0,
+                    "no scripted gait; random actions: mean 0.05, std 0.58, max 1.38 rad over "
+                    "100 episodes (`bench random --seed 1000`): 2.0 rad is above every random "
+                    "episode and ~3.4 std of one"),
+}
+
+_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+        2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086)
+"""two-sided 95 % Student-t quantiles for 1..20 degrees of freedom"""
+
+SUMMARY_COLUMNS = ("task", "algo", "seeds", "partial", "env_steps", "threshold", "reached",
+                   "steps_to_threshold", "steps_to_threshold_per_seed", "final_return",
+                   "final_ci95_low", "final_ci95_high", "wall_s_per_run", "wall_s_total")
+
+
+def task_spec(name: str, thresholds: dict[str, float] | None = None) -> Task:
+    """The Task of a short name (valve, knob, gaiting) or of any Gymnasium id (no threshold
+    unless `thresholds` gives one)."""
+    thresholds = thresholds or {}
+    if name in TASKS:
+        task = TASKS[name]
+        return Task(task.env, thresholds.get(name, task.threshold), task.why)
+    if "-v" not in name:
+        raise ValueError(f"unknown task {name!r}: use {', '.join(TASKS)} or a Gymnasium id")
+    return Task(name, thresholds.get(name), "given on the command line" if name in thresholds
+                else "")
+
+
+def ci95(values: Sequence[float]) -> tuple[float, float]:
+    """(mean, half width of the 95 % Student-t interval of the mean); half width nan for n < 2."""
+    x = np.asarray(values, float)
+    if len(x) < 2:
+        return (float(x.mean()) if len(x) else math.nan), math.nan
+    t = _T95[len(x) - 2] if len(x) - 1 <= len(_T95) else 1.96
+    return float(x.mean()), float(t * x.std(ddof=1) / math.sqrt(len(x)))
+
+
+# -- running -----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunSpec:
+    task: str
+    env: str
+    algo: str
+    seed: int
+    steps: int
+    folder: str
+    overrides: tuple[str, ...] = ()
+    eval_episodes: int = 5
+
+
+def agent_config(spec: RunSpec) -> AgentConfig:
+    """The preset of (env, algo) with the study's overrides: first the `key=value` ones (every
+    algorithm), then the `ALGO:key=value` ones of this algorithm. A setting that does not exist
+    is an error (KeyError)."""
+    cfg = preset(spec.env, spec.algo)
+    mine = []
+    for assignment in spec.overrides:
+        if ":" not in assignment.partition("=")[0]:
+            apply_override(cfg, assignment)
+            continue
+        algo, _, assignment = assignment.partition(":")
+        if algo not in ALGOS:
+            raise ValueError(f"--set {algo}:...: unknown algo {algo!r}")
+        if algo == spec.algo:
+            mine.append(assignment)
+    for assignment in mine:
+        apply_override(cfg, assignment)
+    return cfg
+
+
+def plan(tasks: Sequence[str], algos: Sequence[str], seeds: Sequence[int], steps: int,
+         out: str | Path, overrides: Sequence[str] = (), eval_episodes: int = 5,
+         thresholds: dict[str, float] | None = None) -> list[RunSpec]:
+    """The study's runs, ordered task by task, then seed by seed, then algorithm: a study cut
+    off early has the same seeds for every algorithm of its first tasks."""
+    for algo in algos:
+        if algo not in ALGOS:
+            raise ValueError(f"unknown algo {algo!r}; choose from {', '.join(ALGOS)}")
+    return [RunSpec(task, task_spec(task, thresholds).env, algo, seed, steps,
+                    str(Path(out) / task / algo / f"seed{seed}"), tuple(overrides), eval_episodes)
+            for task in tasks for seed in seeds for algo in algos]
+
+
+def run_status(spec: RunSpec) -> tuple[str, int]:
+    """('new' | 'partial' | 'done', env steps in the checkpoint). Raises ValueError when the
+    folder holds a run with other settings than `spec` (a study never mixes settings)."""
+    from mopac_core import checkpoint
+
+    folder = Path(spec.folder)
+    if not (folder / checkpoint.FILENAME).exists():
+        return "new", 0
+    bundle = checkpoint.load(folder)
+    train = bundle["train_config"]
+    mine = (spec.env, spec.algo, spec.seed, spec.eval_episodes)
+    theirs = (train["env"], train["algo"], train["seed"], train["eval_episodes"])
+    if mine != theirs or _normal(bundle["agent_config"]) != _normal(to_dict(agent_config(spec))):
+        raise ValueError(f"{folder} holds a run with other settings than this study; "
+                         "use another --out or delete the folder")
+    steps = int(bundle["agent"]["env_steps"])
+    return ("done" if steps >= spec.steps else "partial"), steps
+
+
+def _normal(cfg: dict) -> str:
+    return json.dumps(cfg, sort_keys=True)  # tuples and lists compare equal once in JSON
+
+
+def execute(spec: RunSpec, quiet: bool = False) -> str:
+    """Train one run to spec.steps (skip, resume or start); return what was done."""
+    from mopac_core.trainer import TrainConfig, Trainer
+
+    status, steps = run_status(spec)
+    if status == "done":
+        return f"{spec.folder}: done ({steps} steps), skipped"
+    if status == "partial":
+        trainer = Trainer.resume(spec.folder, spec.steps, quiet=quiet)
+        what = f"resumed at {steps} steps"
+    else:
+        cfg = TrainConfig(env=spec.env, algo=spec.algo, steps=spec.steps, seed=spec.seed,
+                          out=spec.folder, eval_episodes=spec.eval_episodes)
+        trainer = Trainer(cfg, agent_config(spec), quiet=quiet)
+        what = "trained"
+    if not quiet:
+        print(f"{spec.folder}: {spec.algo} on {spec.env}, seed {spec.seed}, {what}", flush=True)
+    trainer.run()
+    return f"{spec.folder}: {what}, now {trainer.agent.env_steps} steps"
+
+
+def run_study(specs: Sequence[RunSpec], jobs: int = 1) -> list[str]:
+    """Execute every run (`jobs` processes at a time; 1 = in this process, in order)."""
+    for spec in specs:
+        run_status(spec)  # refuse a mismatched folder before spending time on the others
+    if jobs <= 1:
+        return [print(line, flush=True) or line for line in map(execute, specs)]
+    with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
+        lines = list(pool.map(execute, specs, [True] * len(specs)))
+    for line in lines:
+        print(line, flush=True)
+    return lines
+
+
+# -- summary -----------------------------------------------------------------------------------
+def _logged_steps(spec: RunSpec) -> int:
+    """Env steps of the run's last logged epoch (0 if none)."""
+    path = Path(spec.folder) / "progress.csv"
+    steps = load_curve(path.parent)[0] if path.exists() else []
+    return int(steps[-1]) if len(steps) else 0
+
+
+def results_of(runs: Sequence[RunSpec]) -> list[RunSpec]:
+    """The runs a summary uses: the finished ones, or (while none has finished) every run that
+    logged an epoch, so runs of different lengths are never averaged together."""
+    finished = [s for s in runs if _logged_steps(s) >= s.steps]
+    return finished or [s for s in runs if _logged_steps(s) > 0]
+
+
+def steps_to_threshold(steps: np.ndarray, returns: np.ndarray, threshold: float) -> float:
+    """First env-step count whose eval return reaches `threshold` (nan if none)."""
+    hit = np.flatnonzero(returns >= threshold)
+    return float(steps[hit[0]]) if len(hit) else math.nan
+
+
+def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = None
+              ) -> list[dict[str, object]]:
+    """One row per (task, algo) over its `results_of` runs (`partial` counts the others that
+    have logged an epoch)."""
+    rows = []
+    groups: dict[tuple[str, str], list[RunSpec]] = {}
+    for spec in specs:
+        groups.setdefault((spec.task, spec.algo), []).append(spec)
+    for (task, algo), members in groups.items():
+        threshold = task_spec(task, thresholds).threshold
+        logged = results_of(members)
+        if not logged:
+            continue
+        curves = [load_curve(Path(s.folder)) for s in logged]
+        walls = [load_curve(Path(s.folder), "time/wall")[1][-1] for s in logged]
+        reach = [steps_to_threshold(x, y, threshold) if threshold is not None else math.nan
+                 for x, y in curves]
+        reached = [r for r in reach if not math.isnan(r)]
+        final, half = ci95([y[-1] for _, y in curves])
+        rows.append({
+            "task": task, "algo": algo, "seeds": len(curves),
+            "partial": sum(_logged_steps(s) > 0 for s in members) - len(logged),
+            "env_steps": int(min(x[-1] for x, _ in curves)),
+            "threshold": threshold if threshold is not None else "",
+            "reached": f"{len(reached)}/{len(curves)}" if threshold is not None else "",
+            "steps_to_threshold": round(float(np.mean(reached))) if reached else "",
+            "steps_to_threshold_per_seed": " ".join("-" if math.isnan(r) else str(int(r))
+                                                    for r in reach),
+            "final_return": round(final, 3),
+            "final_ci95_low": round(final - half, 3) if not math.isnan(half) else "",
+            "final_ci95_high": round(final + half, 3) if not math.isnan(half) else "",
+            "wall_s_per_run": round(float(np.mean(walls))), "wall_s_total": round(sum(walls)),
+        })
+    return rows
+
+
+def write_summary(rows: Sequence[dict[str, object]], out: str | Path) -> tuple[Path, Path]:
+    """summary.csv and summary.md (a Markdown table) in `out`."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "summary.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, SUMMARY_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = ["| task | algo | seeds | steps | threshold | reached | steps to threshold "
+             "(mean of seeds that reached; per seed) | final eval return (95 % CI) | "
+             "wall s/run |", "|" + "---|" * 9]
+    for r in rows:
+        ci = (f" [{r['final_ci95_low']}, {r['final_ci95_high']}]"
+              if r["final_ci95_low"] != "" else "")
+        seeds = f"{r['seeds']}" + (f" (+{r['partial']} unfinished)" if r["partial"] else "")
+        lines.append(f"| {r['task']} | {r['algo']} | {seeds} | {r['env_steps']} | "
+                     f"{r['threshold']} | {r['reached']} | {r['steps_to_threshold'] or '-'} "
+                     f"({r['steps_to_threshold_per_seed']}) | {r['final_return']}{ci} | "
+                     f"{r['wall_s_per_run']} |")
+    lines += ["", *_target_lines(rows)]
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    return out / "summary.csv", out / "summary.md"
+
+
+def _target_lines(rows: Sequence[dict[str, object]]) -> list[str]:
+    """MoPAC's steps to threshold as a fraction of each other algorithm's, per task."""
+    lines = []
+    for task in dict.fromkeys(r["task"] for r in rows):
+        by_algo = {r["algo"]: r for r in rows if r["task"] == task}
+        mopac = by_algo.get("mopac")
+        if mopac is None:
+            continue
+        for algo, r in by_algo.items():
+            if algo == "mopac":
+                continue
+            if mopac["steps_to_threshold"] != "" and r["steps_to_threshold"] != "":
+                ratio = f"{mopac['steps_to_threshold'] / r['steps_to_threshold']:.2f}x"
+            else:
+                ratio = "n/a (not reached by every algorithm)"
+            lines.append(f"- {task}: MoPAC steps to threshold / {algo}'s = {ratio} "
+                         f"(reached {mopac['reached']} vs {r['reached']}); final return "
+                         f"{mopac['final_return']} vs {r['final_return']}")
+    return lines
+
+
+def plot_task(specs: Sequence[RunSpec], task: str, out: str | Path,
+              threshold: float | None = None) -> Path | None:
+    """Learning curves of one task: eval return vs env steps, mean and 95 % interval over
+    seeds (the band where at least two seeds have logged that step), one line per algo, over
+    each algo's `results_of` runs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    drawn = False
+    for algo in dict.fromkeys(s.algo for s in specs if s.task == task):
+        curves = [load_curve(Path(s.folder)) for s in
+                  results_of([s for s in specs if s.task == task and s.algo == algo])]
+        if not curves:
+            continue
+        xs = np.unique(np.concatenate([x for x, _ in curves]))
+        stats = [ci95([y[x == step][0] for x, y in curves if step in x]) for step in xs]
+        mean, half = np.array(stats).T
+        seeds = f"{len(curves)} seed{'s' * (len(curves) > 1)}"
+        line, = ax.plot(xs, mean, marker=".", label=f"{algo} ({seeds})")
+        band = ~np.isnan(half)
+        ax.fill_between(xs[band], (mean - half)[band], (mean + half)[band],
+                        color=line.get_color(), alpha=0.2)
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    if threshold is not None:
+        ax.axhline(threshold, color="grey", ls="--", lw=1, label=f"threshold {threshold:g}")
+    ax.set_title(f"{task} ({specs[0].env})")
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("eval return (mean, 95 % CI over seeds)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path = Path(out)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def report(specs: Sequence[RunSpec], out: str | Path,
+           thresholds: dict[str, float] | None = None) -> list[Path]:
+    """Write summary.csv, summary.md and TASK.png for every task with results; return paths."""
+    rows = summarize(specs, thresholds)
+    paths = list(write_summary(rows, out))
+    for task in dict.fromkeys(s.task for s in specs):
+        png = plot_task([s for s in specs if s.task == task], task, Path(out) / f"{task}.png",
+                        task_spec(task, thresholds).threshold)
+        if png is not None:
+            paths.append(png)
+    return paths
+
+
+# -- random baseline ---------------------------------------------------------------------------
+def random_returns(env_id: str, episodes: int, seed: int = 0) -> np.ndarray:
+    """Returns [episodes] of uniformly random actions in [-1, 1] (what warm-up collects)."""
+    from mopac_core.envs import make_env
+
+    env = make_env(env_id)
+    env.action_space.seed(seed)
+    returns = []
+    for i in range(episodes):
+        env.reset(seed=seed + i)
+        done, total = False, 0.0
+        while not done:
+            _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    env.close()
+    return np.array(returns)
+
+
+# -- command line ------------------------------------------------------------------------------
+def _thresholds(items: Sequence[str]) -> dict[str, float]:
+    try:
+        return {k: float(v) for k, _, v in (item.partition("=") for item in items)}
+    except ValueError:
+        raise SystemExit(f"--threshold expects TASK=VALUE, got {list(items)}") from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m mopac_core bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    tasks = sub.add_parser("tasks", help="run (or continue) a study, then summarise and plot")
+    tasks.add_argument("--tasks", default="valve,knob,gaiting",
+                       help=f"comma list of {', '.join(TASKS)} or Gymnasium ids")
+    tasks.add_argument("--algos", default=",".join(ALGOS))
+    tasks.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1")
+    tasks.add_argument("--steps", type=int, default=2500, help="env steps per run")
+    tasks.add_argument("--out", default="runs/study")
+    tasks.add_argument("--eval-episodes", type=int, default=5)
+    tasks.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="agent setting of every run (--set updates_per_step=10) or of one "
+                            "algorithm's runs (--set mbpo:rollout_start_states=100000)")
+    tasks.add_argument("--threshold", action="append", default=[], metavar="TASK=VALUE",
+                       help="success threshold of a task (overrides the built-in one)")
+    tasks.add_argument("--jobs", type=int, default=1, help="training processes at a time")
+    tasks.add_argument("--summary-only", action="store_true",
+                       help="do not train; summarise and plot what the runs have logged")
+    rand = sub.add_parser("random", help="returns of random actions (for thresholds)")
+    rand.add_argument("--tasks", default="valve,knob,gaiting")
+    rand.add_argument("--episodes", type=int, default=20)
+    rand.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+
+    if args.command == "random":
+        for name in args.tasks.split(","):
+            r = random_returns(task_spec(name).env, args.episodes, args.seed)
+            print(f"{name}: {len(r)} random episodes: mean {r.mean():.3f} std {r.std():.3f} "
+                  f"min {r.min():.3f} p95 {np.percentile(r, 95):.3f} max {r.max():.3f}")
+        return 0
+
+    thresholds = _thresholds(args.threshold)
+    try:
+        specs = plan(args.tasks.split(","), args.algos.split(","), range(args.seeds), args.steps,
+                     args.out, args.set, args.eval_episodes, thresholds)
+        for spec in specs:
+            agent_config(spec)
+        if not args.summary_only:
+            run_study(specs, args.jobs)
+    except (KeyError, ValueError) as err:
+        raise SystemExit(f"bench: {err.args[0]}") from None
+    for path in report(specs, args.out, thresholds):
+        print(path)
+    return 0

@@ -1,0 +1,134 @@
+"""The study runner: a tiny two-algorithm study writes its CSVs, summary and plot, and an
+interrupted study continues where it stopped (finished runs skipped, a partial run resumed)."""
+
+import csv
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import matplotlib.image
+import pytest
+
+from mopac_core import bench, checkpoint
+from mopac_core.logger import CSVLogger
+
+TINY = ["--set", "random_steps=50", "--set", "epoch_length=50", "--set", "model_train_freq=50",
+        "--set", "rollout_start_states=32", "--set", "updates_per_step=1",
+        "--set", "mpr.num_samples=4", "--set", "model.max_epochs=2",
+        "--set", "sac.hidden=(32,32)", "--eval-episodes", "1"]
+STEPS = 300
+
+
+def _study(out, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "mopac_core", "bench", "tasks", "--tasks",
+            "InvertedPendulum-v5", "--algos", "sac,mopac", "--seeds", "1", "--steps", str(STEPS),
+            "--out", str(out), "--threshold", "InvertedPendulum-v5=5", *TINY, *extra]
+
+
+def _rows(run) -> list[dict[str, str]]:
+    with (run / "progress.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def _checkpoint_steps(run) -> int:
+    if not (run / "checkpoint.pt").exists():
+        return 0
+    try:
+        return checkpoint.load(run)["agent"]["env_steps"]
+    except (EOFError, RuntimeError):  # being replaced right now; os.replace makes that rare
+        return 0
+
+
+def test_study_writes_results_and_resumes_after_a_kill(tmp_path):
+    out = tmp_path / "study"
+    sac, mopac = out / "InvertedPendulum-v5" / "sac" / "seed0", out / "InvertedPendulum-v5" / \
+        "mopac" / "seed0"
+    proc = subprocess.Popen(_study(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while _checkpoint_steps(mopac) < 100 and proc.poll() is None:
+            assert time.monotonic() < deadline, "mopac run never logged two epochs"
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+    killed_at = _checkpoint_steps(mopac)
+    assert 100 <= killed_at < STEPS, "the study finished before it could be interrupted"
+    assert _checkpoint_steps(sac) == STEPS
+    sac_checkpoint_mtime = (sac / "checkpoint.pt").stat().st_mtime_ns
+
+    done = subprocess.run(_study(out), capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert f"{sac}: done ({STEPS} steps), skipped" in done.stdout
+    assert f"{mopac}: resumed at {killed_at} steps, now {STEPS} steps" in done.stdout
+    assert (sac / "checkpoint.pt").stat().st_mtime_ns == sac_checkpoint_mtime
+    for run in (sac, mopac):  # one row per epoch, none lost or repeated by the interruption
+        assert [int(r["env_steps"]) for r in _rows(run)] == list(range(50, STEPS + 1, 50))
+    assert float(_rows(mopac)[-1]["time/wall"]) > float(_rows(mopac)[0]["time/wall"])
+
+    with (out / "summary.csv").open() as f:
+        summary = {r["algo"]: r for r in csv.DictReader(f)}
+    assert set(summary) == {"sac", "mopac"}
+    for algo, run in (("sac", sac), ("mopac", mopac)):
+        row, log = summary[algo], _rows(run)
+        assert row["seeds"] == "1" and row["env_steps"] == str(STEPS)
+        assert float(row["final_return"]) == pytest.approx(float(log[-1]["eval/return"]),
+                                                           abs=1e-3)
+        first = next((int(r["env_steps"]) for r in log if float(r["eval/return"]) >= 5), None)
+        assert row["steps_to_threshold_per_seed"] == (str(first) if first else "-")
+    table = (out / "summary.md").read_text()
+    assert f"| InvertedPendulum-v5 | mopac | 1 | {STEPS} | 5.0 |" in table
+    assert "MoPAC steps to threshold / sac's" in table
+    image = matplotlib.image.imread(out / "InvertedPendulum-v5.png")
+    assert image.shape[0] > 200 and image.shape[1] > 300
+
+    other = subprocess.run(_study(out, "--set", "updates_per_step=2"), capture_output=True,
+                           text=True, timeout=600)
+    assert other.returncode != 0 and "other settings than this study" in other.stderr
+
+
+def _fake_run(folder, returns: list[float], walls: list[float]) -> None:
+    folder.mkdir(parents=True)
+    log = CSVLogger(folder / "progress.csv")
+    for i, (ret, wall) in enumerate(zip(returns, walls, strict=True)):
+        log.log({"env_steps": 250 * (i + 1), "epoch": i + 1, "eval/return": ret,
+                 "time/wall": wall})
+
+
+def test_summary_counts_seeds_reaching_the_threshold_and_the_interval(tmp_path):
+    specs = bench.plan(["valve"], ["mopac"], [0, 1, 2, 3], 750, tmp_path)
+    _fake_run(tmp_path / "valve/mopac/seed0", [1.0, 4.5, 3.0], [10, 20, 30])
+    _fake_run(tmp_path / "valve/mopac/seed1", [0.0, 2.0, 4.0], [10, 20, 40])
+    _fake_run(tmp_path / "valve/mopac/seed2", [0.0, 1.0, 2.0], [10, 20, 50])
+    _fake_run(tmp_path / "valve/mopac/seed3", [5.0], [10])  # unfinished: not averaged in
+    [row] = bench.summarize(specs)
+    assert row["seeds"] == 3 and row["partial"] == 1 and row["env_steps"] == 750
+    assert row["reached"] == "2/3" and row["steps_to_threshold_per_seed"] == "500 750 -"
+    assert row["steps_to_threshold"] == 625 and row["threshold"] == 4.0
+    assert row["final_return"] == 3.0  # mean of 3, 4, 2; t(2) = 4.303, std 1
+    assert row["final_ci95_high"] == pytest.approx(3.0 + 4.303 / math.sqrt(3), abs=1e-3)
+    assert row["wall_s_per_run"] == 40 and row["wall_s_total"] == 120
+    assert bench.plot_task(specs, "valve", tmp_path / "valve.png", 4.0).exists()
+    _, md = bench.write_summary([row], tmp_path)
+    assert "| valve | mopac | 3 (+1 unfinished) | 750 | 4.0 | 2/3 | 625 (500 750 -) |" in \
+        md.read_text()
+
+
+def test_tasks_and_random_baseline():
+    assert bench.task_spec("knob").env == "OpenHandKnob-v0"
+    assert bench.task_spec("Hopper-v5", {"Hopper-v5": 3000}).threshold == 3000
+    with pytest.raises(ValueError, match="unknown task"):
+        bench.task_spec("door")
+    with pytest.raises(ValueError, match="unknown algo"):
+        bench.plan(["valve"], ["ppo"], [0], 100, "runs")
+    specs = bench.plan(["valve"], ["mbpo", "mopac"], [0], 100, "runs",
+                       ["mbpo:rollout_start_states=100000", "rollout_start_states=2000"])
+    assert [bench.agent_config(s).rollout_start_states for s in specs] == [100000, 2000]
+    with pytest.raises(KeyError):
+        bench.agent_config(bench.plan(["valve"], ["sac"], [0], 100, "runs", ["horizon=3"])[0])
+    returns = bench.random_returns("InvertedPendulum-v5", 3)
+    assert returns.shape == (3,) and (returns >= 1).all() and (returns < 100).all()
