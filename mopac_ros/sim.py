@@ -211,8 +211,8 @@ class SimNode(Node):
                 if not (self.sim.crane and self.sim.crane.busy):
                     self.crane_done.set()
                 frame_due = now >= next_frame
-                if frame_due:
-                    next_frame = now + camera_period
+                if frame_due:  # on the camera's own schedule: rounding to ticks averages out
+                    next_frame = max(next_frame + camera_period, now)
                     if c.render:
                         frame = self.sim.render(c.image_width, c.image_height)
                     if self.sim.has_object:
