@@ -371,10 +371,13 @@ class EnvNode(Node):
                                           for k, v in record.summary().items()])
         self.episode_pub.publish(status)
         kind = "eval" if record.evaluation else "train"
-        log = self.get_logger().info if record.steps else self.get_logger().warning
-        log(f"episode {record.episode} ({kind}): return {record.episode_return:.3f}, "
-            f"{record.steps} steps ({record.missed_actions} without action), "
-            f"{record.end_reason}")
+        text = (f"episode {record.episode} ({kind}): return {record.episode_return:.3f}, "
+                f"{record.steps} steps ({record.missed_actions} without action), "
+                f"{record.end_reason}")
+        if record.steps:  # (rclpy wants one severity per call site)
+            self.get_logger().info(text)
+        else:
+            self.get_logger().warning(text)
 
     def publish_diagnostics(self) -> None:
         reason = self.stale()

@@ -61,3 +61,4 @@ nodes:
       transition_subscribers: 2   # the learner and the recorder
       action_timeout: 0.15        # s (sim): 50 ms of wall time at the default 3x real time
       eval_episodes: 2            # deterministic episodes after each epoch's 5 training ones
+      sensor_timeout: 1.5         # s (sim): 0.5 s of wall time at 3x real time

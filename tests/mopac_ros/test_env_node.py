@@ -108,3 +108,21 @@ def test_a_stopped_sim_ends_the_episode_and_the_env_waits_for_it(graph, ros_doma
                    what=f"transitions after the sim came back\n{env.output()}")
     finally:
         restarted.stop()
+
+
+def test_a_failed_reset_ends_the_episode_with_its_reason_and_the_node_keeps_running(
+        ros_domain_id):
+    with RosProbe(ros_domain_id) as probe:
+        episodes = probe.collect("/mopac/episode", DiagnosticStatus, 100)
+        probe.node.create_publisher(Float64MultiArray, "/mopac/action", 10)  # a "learner"
+        probe.node.create_subscription(Float64MultiArray, "/mopac/observation", lambda m: None,
+                                       10)
+        probe.collect("/mopac/transition", Float64MultiArray, 10)
+        with NodeProcess("mopac_ros.sim", ros_domain_id, SIM), \
+                NodeProcess("mopac_ros.env", ros_domain_id, {
+                    **ENV, "reset_object": True, "wait_for_training": False}) as env:
+            wait_until(lambda: len(episodes) >= 2, 180, what=f"two episodes\n{env.output()}")
+            assert env.alive(), env.output()
+    summary = {kv.key: kv.value for kv in episodes[0].values}
+    assert summary["length"] == "0"  # no step of a reset-less episode is taken
+    assert summary["end_reason"] == "reset failed: no crane in scene valve", summary
