@@ -1,5 +1,6 @@
 """Why MPR's `mpr/improvement` is negative: MPR from one trained run's checkpoint, swept over
-the temperature lambda and noise sigma, with the model's sampling noise on or off.
+the temperature lambda (in return units, or with --relative in units of the K returns' std) and
+noise sigma, with the model's sampling noise on or off (`mpr.mean_model`).
 
 For every setting, from the same N start states of D_env (same elite member per start state):
     sample   mean over the K noisy samples of their return (the logged `mpr/sample_return`)
@@ -24,23 +25,8 @@ from mopac_core import checkpoint
 from mopac_core.agents import make_agent
 from mopac_core.config import from_dict
 from mopac_core.envs import make_env
-from mopac_core.model_rollout import ModelEnv
 from mopac_core.mpr import discounted_return, model_predictive_rollouts
 from mopac_core.termination import termination_fn
-
-
-class MeanModel:
-    """The ensemble with its sampling noise off: each member's mean prediction."""
-
-    def __init__(self, model):
-        self.model = model
-        self.elites = model.elites
-
-    def step(self, obs, act, members):
-        return self.model.step(obs, act, members, deterministic=True)
-
-    def random_elites(self, n):
-        return self.model.random_elites(n)
 
 
 @torch.no_grad()
@@ -54,15 +40,16 @@ def sample_spread(model_env, policy, value, start, horizon, gamma, cfg) -> float
         return (act + cfg.noise_std * torch.randn_like(act)).clamp(-1.0, 1.0)
 
     ret, _, _ = discounted_return(model_env, start.repeat_interleave(k, 0),
-                                  members.repeat_interleave(k), horizon, gamma, value, noisy)
+                                  members.repeat_interleave(k), horizon, gamma, value, noisy,
+                                  cfg.mean_model)
     return float(ret.view(len(start), k).std(-1).mean())
 
 
 @torch.no_grad()
-def policy_return(model_env, policy, value, start, horizon, gamma) -> float:
+def policy_return(model_env, policy, value, start, horizon, gamma, mean_model: bool) -> float:
     members = model_env.model.random_elites(len(start))
     ret, _, _ = discounted_return(model_env, start, members, horizon, gamma, value,
-                                  lambda t, obs: policy(obs, True)[0])
+                                  lambda t, obs: policy(obs, True)[0], mean_model)
     return float(ret.mean())
 
 
@@ -74,6 +61,8 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=5)
     parser.add_argument("--temperatures", default="1,0.3,0.1,0.03,0.01,0")
     parser.add_argument("--noise", default="0.5,0.2,0.1")
+    parser.add_argument("--relative", action="store_true",
+                        help="lambda in std units of the K returns (mpr.relative_temperature)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
@@ -89,16 +78,17 @@ def main() -> None:
     gamma, policy, value = cfg.sac.gamma, agent.sac.policy, agent.sac.terminal_value
     print(f"{args.run}: {env_id}, {agent.env_steps} env steps, horizon {args.horizon}, "
           f"{args.start_states} start states, K {cfg.mpr.num_samples}")
-    for label, model_env in (("sampled model", agent.model_env),
-                             ("mean model", ModelEnv(MeanModel(agent.model),
-                                                     agent.model_env.terminated))):
+    model_env = agent.model_env
+    for label, mean_model in (("sampled model", False), ("mean model", True)):
         torch.manual_seed(args.seed)
-        pol = policy_return(model_env, policy, value, start, args.horizon, gamma)
+        pol = policy_return(model_env, policy, value, start, args.horizon, gamma, mean_model)
         print(f"\n{label}: deterministic policy return {pol:.3f}")
         print("  sigma  lambda  spread(R)  w_max  sample    mpr   mpr-sample  mpr-policy")
         for sigma, lam in itertools.product(map(float, args.noise.split(",")),
                                             map(float, args.temperatures.split(","))):
-            mpr_cfg = dataclasses.replace(cfg.mpr, noise_std=sigma, temperature=lam)
+            mpr_cfg = dataclasses.replace(cfg.mpr, noise_std=sigma, temperature=lam,
+                                          relative_temperature=args.relative,
+                                          mean_model=mean_model)
             torch.manual_seed(args.seed)
             spread = sample_spread(model_env, policy, value, start, args.horizon, gamma,
                                    mpr_cfg)

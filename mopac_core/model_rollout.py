@@ -14,9 +14,10 @@ from mopac_core.termination import TerminationFn
 class DynamicsModel(Protocol):
     """What rollouts need of a model (the ensemble, or a known analytic model in tests)."""
 
-    def step(self, obs: torch.Tensor, act: torch.Tensor, members: torch.Tensor
-             ) -> tuple[torch.Tensor, torch.Tensor]:
-        """-> reward [B], next_obs [B, o]; row i propagated by member members[i]."""
+    def step(self, obs: torch.Tensor, act: torch.Tensor, members: torch.Tensor,
+             deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+        """-> reward [B], next_obs [B, o]; row i propagated by member members[i] (its mean
+        prediction if `deterministic`, else a sample)."""
         ...
 
     def random_elites(self, n: int) -> torch.Tensor:
@@ -31,10 +32,10 @@ class ModelEnv:
     model: DynamicsModel
     terminated: TerminationFn
 
-    def step(self, obs: torch.Tensor, act: torch.Tensor, members: torch.Tensor
-             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def step(self, obs: torch.Tensor, act: torch.Tensor, members: torch.Tensor,
+             deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """obs [B, o], act [B, a], members [B] -> reward [B], next_obs [B, o], done [B] bool."""
-        reward, next_obs = self.model.step(obs, act, members)
+        reward, next_obs = self.model.step(obs, act, members, deterministic)
         return reward, next_obs, self.terminated(next_obs)
 
 

@@ -6,6 +6,9 @@ For each start state s_0 (one random elite member f per start state):
                                 n_t^i ~ N(0, sigma^2),  s_{t+1}^i = f(s_t^i, u_t^i)
     R^i   = sum_t gamma^t alive_t^i r(s_t^i, u_t^i) + gamma^H alive_H^i Vbar(s_H^i)
     w^i   = exp((R^i - max_j R^j) / lambda) / eta                  (= exp(-(C^i - min C)/lambda))
+            (lambda in reward units, the paper's; or, with `relative_temperature`, in units of the
+             std of R over the K samples of that start state, so it does not depend on the task's
+             reward scale)
     a_MPR = sum_i w^i u^i                                           (weighted mean, [H, a])
 and a_MPR is replayed from s_0 through f; those transitions (up to a termination) go to D_model.
 `alive` is 0 after a sample's model state terminated: no reward and no value terminal after it.
@@ -34,30 +37,44 @@ class MPRConfig:
     """sigma of the exploration noise added to the policy's actions"""
     temperature: float = 1.0
     """lambda of the importance weights; -> 0 picks the best sample"""
+    relative_temperature: bool = False
+    """lambda in units of the std of the K sample returns of each start state instead of in
+    return units (the paper's lambda = 1 was set for locomotion rewards; on the hand tasks the
+    K returns differ by ~0.2-1 and lambda = 1 makes the weights nearly uniform)"""
+    mean_model: bool = False
+    """evaluate the samples and replay a_MPR with each member's mean prediction, so the weights
+    rank actions rather than the model's sampling noise, which the replay would not draw again"""
     chunk: int = 250
     """start states evaluated per batched pass (chunk * K rows; ~250 keeps the activations in
     the allocator's cache instead of fresh pages, measured fastest in bench/bench_model.py)"""
 
 
-def importance_weights(returns: torch.Tensor, temperature: float) -> torch.Tensor:
-    """returns [..., K] -> weights [..., K] summing to 1 over the last axis."""
+def importance_weights(returns: torch.Tensor, temperature: float,
+                       relative: bool = False) -> torch.Tensor:
+    """returns [..., K] -> weights [..., K] summing to 1 over the last axis; `relative` scales the
+    temperature by the std of the returns over K (a start state whose K returns are all equal
+    gets uniform weights)."""
     if temperature <= 0:
         return torch.nn.functional.one_hot(returns.argmax(-1), returns.shape[-1]).to(returns)
-    return torch.softmax((returns - returns.amax(-1, keepdim=True)) / temperature, dim=-1)
+    scale = temperature
+    if relative:
+        scale = temperature * returns.std(-1, keepdim=True).clamp_min(1e-6)
+    return torch.softmax((returns - returns.amax(-1, keepdim=True)) / scale, dim=-1)
 
 
 def discounted_return(model_env: ModelEnv, obs: torch.Tensor, members: torch.Tensor,
-                      horizon: int, gamma: float, value: ValueFn | None, act_fn: ActFn):
-    """Roll states obs [B, o] through the model for `horizon` steps with act_fn(t, s) -> [B, a],
-    masking rows after they terminate. Returns the discounted return [B] (plus the value
-    terminal if `value` is given), the executed actions [H, B, a] and the per-step
-    transitions for `Rollout.collect`."""
+                      horizon: int, gamma: float, value: ValueFn | None, act_fn: ActFn,
+                      deterministic: bool = False):
+    """Roll states obs [B, o] through the model for `horizon` steps with act_fn(t, s) -> [B, a]
+    (each member's mean prediction if `deterministic`), masking rows after they terminate.
+    Returns the discounted return [B] (plus the value terminal if `value` is given), the
+    executed actions [H, B, a] and the per-step transitions for `Rollout.collect`."""
     ret = torch.zeros(len(obs))
     alive = torch.ones(len(obs), dtype=torch.bool)
     executed, steps, discount = [], [], 1.0
     for t in range(horizon):
         act = act_fn(t, obs)
-        rew, next_obs, done = model_env.step(obs, act, members)
+        rew, next_obs, done = model_env.step(obs, act, members, deterministic)
         ret += discount * alive * rew
         steps.append((obs, act, rew, next_obs, done, alive))
         executed.append(act)
@@ -88,11 +105,11 @@ def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, v
         members = model_env.model.random_elites(n)
         sample_ret, executed, _ = discounted_return(
             model_env, s0.repeat_interleave(k, 0), members.repeat_interleave(k), horizon, gamma,
-            value, noisy_policy)
-        w = importance_weights(sample_ret.view(n, k), cfg.temperature)
+            value, noisy_policy, cfg.mean_model)
+        w = importance_weights(sample_ret.view(n, k), cfg.temperature, cfg.relative_temperature)
         a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
         ret, _, chunk_steps = discounted_return(model_env, s0, members, horizon, gamma, value,
-                                                lambda t, _obs, a=a_mpr: a[t])
+                                                lambda t, _obs, a=a_mpr: a[t], cfg.mean_model)
         steps += chunk_steps
         stats["mpr/return"] += ret.sum().item()
         stats["mpr/sample_return"] += sample_ret.sum().item() / k

@@ -14,9 +14,10 @@ from functools import cache
 from typing import Any, TypeVar
 
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+
+from openhand_driver.executor import PoolExecutor
 
 T = TypeVar("T")
 
@@ -74,11 +75,11 @@ def declare_config(node: Node, cls: type[T], prefix: str = "") -> T:
 
 
 class BackgroundExecutor:
-    """A MultiThreadedExecutor spun by a thread until `stop()`; `stop` joins the thread before
-    shutting the executor down, so no callback is scheduled into a closed pool."""
+    """A multi-threaded `PoolExecutor` spun by a thread until `stop()`; `stop` joins the thread
+    before shutting the executor down, so no callback is scheduled into a closed pool."""
 
     def __init__(self, node: Node, threads: int = 3):
-        self.executor = MultiThreadedExecutor(num_threads=threads)
+        self.executor = PoolExecutor(num_threads=threads)
         self.executor.add_node(node)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name="ros-executor", daemon=True)

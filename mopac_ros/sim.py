@@ -21,7 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
@@ -32,6 +32,7 @@ from std_srvs.srv import SetBool, Trigger
 from mopac_ros.hand_model.model import Randomization
 from mopac_ros.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
+from openhand_driver.executor import PoolExecutor
 
 
 def _doc(default, text: str):
@@ -314,7 +315,7 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = SimNode()
-        executor = MultiThreadedExecutor(num_threads=3)
+        executor = PoolExecutor(num_threads=3)
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

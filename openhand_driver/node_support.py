@@ -13,12 +13,13 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from openhand_driver.bus import DynamixelBus
 from openhand_driver.emulated_bus import EmulatedBus
+from openhand_driver.executor import PoolExecutor
 from openhand_driver.motors import Motor
 from openhand_driver.report import StatusReport
 
@@ -117,7 +118,7 @@ def run(name: str, make_node: Callable[[], Any], args: list[str] | None = None,
         except (OSError, ValueError, ParameterException) as exc:
             print(f"{name}: {exc}", file=sys.stderr)
             raise SystemExit(1) from exc
-        executor = MultiThreadedExecutor(threads) if threads > 1 else SingleThreadedExecutor()
+        executor = PoolExecutor(threads) if threads > 1 else SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -14,7 +14,8 @@ class PointMass:
         self.goal, self.terminal_above = goal, terminal_above
         self.calls: list[int] = []
 
-    def step(self, obs: torch.Tensor, act: torch.Tensor, members: torch.Tensor):
+    def step(self, obs: torch.Tensor, act: torch.Tensor, members: torch.Tensor,
+             deterministic: bool = False):
         self.calls.append(len(obs))
         next_obs = obs.clone()
         next_obs[:, 0] = obs[:, 0] + 0.5 * act[:, 0]

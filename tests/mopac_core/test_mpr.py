@@ -3,6 +3,7 @@
 import pytest
 import torch
 
+from mopac_core.ensemble import EnsembleConfig, ProbabilisticEnsemble
 from mopac_core.model_rollout import ModelEnv
 from mopac_core.mpr import (
     MPRConfig,
@@ -93,3 +94,40 @@ def test_terminated_samples_get_no_reward_and_no_value_after_termination():
 
     rollout, _ = model_predictive_rollouts(env, Forward(), value, torch.zeros(5, 2), 3, 0.5, cfg)
     assert len(rollout) == 5 and bool(rollout.done.all())
+
+
+def test_relative_temperature_does_not_depend_on_the_reward_scale():
+    returns = torch.randn(20, 50)
+    relative = importance_weights(returns, 0.3, relative=True)
+    torch.testing.assert_close(importance_weights(100.0 * returns + 7.0, 0.3, relative=True),
+                               relative)
+    # in return units the same lambda is near uniform for small rewards, argmax for large ones
+    assert importance_weights(0.01 * returns, 0.3).amax(-1).max() < 0.05
+    assert importance_weights(100.0 * returns, 0.3).amax(-1).min() > 0.95
+    torch.testing.assert_close(importance_weights(torch.ones(2, 5), 0.3, relative=True),
+                               torch.full((2, 5), 0.2))  # equal returns: uniform
+
+
+def test_mean_model_replays_exactly_what_the_weights_ranked():
+    """With the model's sampling noise on, the replayed best sample is not the sample that won
+    (another noise draw); with `mean_model` it is, so the replay's return is the best one."""
+    model = ProbabilisticEnsemble(2, 1, EnsembleConfig(hidden=32, members=4, elites=2))
+    env = ModelEnv(model, lambda obs: torch.zeros(len(obs), dtype=torch.bool))
+    start, k, horizon = torch.randn(6, 2), 16, 3
+
+    def best_sample_and_mpr(mean_model: bool) -> tuple[float, float]:
+        cfg = MPRConfig(num_samples=k, noise_std=0.5, temperature=0.0, mean_model=mean_model)
+        torch.manual_seed(3)
+        _, stats = model_predictive_rollouts(env, ZeroPolicy(), _zero_value, start, horizon,
+                                             0.9, cfg)
+        torch.manual_seed(3)  # the same member draws and action noise, computed directly
+        members = model.random_elites(len(start)).repeat_interleave(k)
+        ret, _, _ = discounted_return(
+            env, start.repeat_interleave(k, 0), members, horizon, 0.9, _zero_value,
+            lambda t, obs: (0.5 * torch.randn(len(obs), 1)).clamp(-1, 1), mean_model)
+        return ret.view(len(start), k).amax(-1).mean().item(), stats["mpr/return"]
+
+    best, replayed = best_sample_and_mpr(mean_model=True)
+    assert replayed == pytest.approx(best, abs=1e-5)
+    best, replayed = best_sample_and_mpr(mean_model=False)
+    assert abs(replayed - best) > 1e-3

@@ -1,0 +1,51 @@
+"""rclpy's MultiThreadedExecutor without its busy loop, for every node that needs more than one
+callback thread.
+
+rclpy 7.1 (Jazzy) keeps each ready callback as a task that it yields again until a pool thread
+has started it (ros2/rclpy#1452, fixed upstream by ros2/rclpy#1547). The spinning thread hands
+the same task to the pool over and over, holding the GIL the pool threads need to start it:
+measured here, the env node (300 sensor messages/s) used 95 % of a core and its action latency
+p50 was 25 ms. `PoolExecutor` hands a callback over once and waits (GIL released) until a pool
+thread has picked it up; with a fixed rclpy it behaves the same.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+
+from rclpy.executors import (
+    ConditionReachedException,
+    ExternalShutdownException,
+    MultiThreadedExecutor,
+    ShutdownException,
+    TimeoutException,
+)
+
+# The longest the spinning thread waits for a pool thread to pick a callback up (s). Only reached
+# when every pool thread is busy; the callback stays queued and runs when one is free.
+PICKUP_WAIT = 0.1
+
+
+class PoolExecutor(MultiThreadedExecutor):
+    """A MultiThreadedExecutor that submits each ready callback once."""
+
+    def _spin_once_impl(self, timeout_sec: float | None = None,
+                        wait_condition: Callable[[], bool] = lambda: False) -> None:
+        try:
+            handler, _entity, _node = self.wait_for_ready_callbacks(
+                timeout_sec, None, wait_condition)
+        except (ExternalShutdownException, ShutdownException, TimeoutException,
+                ConditionReachedException):
+            return
+        picked_up = threading.Event()
+
+        def run() -> None:
+            picked_up.set()
+            handler()
+
+        self._futures.append(self._executor.submit(run))
+        picked_up.wait(PICKUP_WAIT)
+        for future in [f for f in self._futures if f.done()]:
+            self._futures.remove(future)
+            future.result()  # a callback's exception ends the spin, as in rclpy
