@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mopac_core.config import ALGOS, AgentConfig, apply_override, preset, to_dict
+from mopac_core.config import ALGOS, AgentConfig, apply_override, from_dict, preset, to_dict
 from mopac_core.plot import load_curve
 
 
@@ -144,7 +144,10 @@ def run_status(spec: RunSpec) -> tuple[str, int]:
     train = bundle["train_config"]
     mine = (spec.env, spec.algo, spec.seed, spec.eval_episodes)
     theirs = (train["env"], train["algo"], train["seed"], train["eval_episodes"])
-    if mine != theirs or _normal(bundle["agent_config"]) != _normal(to_dict(agent_config(spec))):
+    # through from_dict: a setting added since the run was made compares at its default, which
+    # is what the code did before the setting existed
+    stored = to_dict(from_dict(bundle["agent_config"]))
+    if mine != theirs or _normal(stored) != _normal(to_dict(agent_config(spec))):
         raise ValueError(f"{folder} holds a run with other settings than this study; "
                          "use another --out or delete the folder")
     steps = int(bundle["agent"]["env_steps"])

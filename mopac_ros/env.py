@@ -20,7 +20,6 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -87,17 +86,12 @@ class EnvNode(Node):
         self.command_pub = self.create_publisher(JointState, "/hand/command", command_qos)
         self.episode_pub = self.create_publisher(DiagnosticStatus, "/mopac/episode", RELIABLE)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        sensors = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(JointState, "/hand/joint_states", self.on_hand,
-                                 qos_profile_sensor_data, callback_group=sensors)
-        self.create_subscription(JointState, "/valve/joint_states", self.on_valve,
-                                 qos_profile_sensor_data, callback_group=sensors)
-        self.create_subscription(PoseStamped, "/object/pose", self.on_pose,
-                                 qos_profile_sensor_data, callback_group=sensors)
-        self.create_subscription(Bool, "/object/visible", self.on_visible,
-                                 qos_profile_sensor_data, callback_group=sensors)
-        self.create_subscription(Float64MultiArray, "/mopac/action", self.on_action, RELIABLE,
-                                 callback_group=MutuallyExclusiveCallbackGroup())
+        sensors = qos_profile_sensor_data
+        self.create_subscription(JointState, "/hand/joint_states", self.on_hand, sensors)
+        self.create_subscription(JointState, "/valve/joint_states", self.on_valve, sensors)
+        self.create_subscription(PoseStamped, "/object/pose", self.on_pose, sensors)
+        self.create_subscription(Bool, "/object/visible", self.on_visible, sensors)
+        self.create_subscription(Float64MultiArray, "/mopac/action", self.on_action, RELIABLE)
         self.create_subscription(Bool, "/estop", self.on_estop, LATCHED)
         self.create_subscription(DiagnosticStatus, "/mopac/learner/status", self.on_learner,
                                  10)
@@ -397,7 +391,7 @@ class EnvNode(Node):
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = EnvNode()
-    executor = BackgroundExecutor(node)
+    executor = BackgroundExecutor(node, threads=1)  # short callbacks; the loop runs in main
     try:
         node.run()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -14,6 +14,7 @@ from functools import cache
 from typing import Any, TypeVar
 
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -75,11 +76,14 @@ def declare_config(node: Node, cls: type[T], prefix: str = "") -> T:
 
 
 class BackgroundExecutor:
-    """A multi-threaded `PoolExecutor` spun by a thread until `stop()`; `stop` joins the thread
-    before shutting the executor down, so no callback is scheduled into a closed pool."""
+    """An executor spun by a thread until `stop()`, beside the node's own loop: callbacks on
+    that thread (`threads` = 1: no hand-over to a pool, the least latency, for nodes whose
+    callbacks never block) or on a `PoolExecutor` of `threads` threads. `stop` joins the
+    thread before shutting the executor down, so no callback is scheduled into a closed pool."""
 
     def __init__(self, node: Node, threads: int = 3):
-        self.executor = PoolExecutor(num_threads=threads)
+        self.executor = (SingleThreadedExecutor() if threads == 1
+                         else PoolExecutor(num_threads=threads))
         self.executor.add_node(node)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name="ros-executor", daemon=True)
