@@ -38,8 +38,9 @@ class EnvConfig:
     max_delta: float = 0.3
     """largest goal change per step in relative mode (rad)"""
     motor_lower: list[float] = field(default_factory=list)
-    """goal limits (rad) in joint order twist, pair, finger, thumb; empty = the sim's limits"""
+    """lower goal limits (rad) in joint order twist, pair, finger, thumb; empty = the sim's"""
     motor_upper: list[float] = field(default_factory=list)
+    """upper goal limits (rad) in the same order; empty = the sim's limits"""
     home_pose: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
     """goals (rad) held between episodes"""
     home_time: float = 1.0

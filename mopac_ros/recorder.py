@@ -40,7 +40,7 @@ from mopac_ros.mcap_log import (
     WriterConfig,
     adapted_qos,
 )
-from mopac_ros.node_support import declare_config
+from openhand_driver.node_support import declare_config
 
 
 @dataclass

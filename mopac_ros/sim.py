@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -33,33 +32,31 @@ from mopac_ros.hand_model.model import Randomization
 from mopac_ros.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
 from openhand_driver.executor import PoolExecutor
-
-
-def _doc(default, text: str):
-    return field(default=default, metadata={"doc": text})
+from openhand_driver.node_support import declare_config
+from openhand_driver.params import param
 
 
 @dataclass
 class SimNodeConfig:
     """Parameters of the sim node (each one a read-only ROS parameter of the same name)."""
 
-    scene: str = _doc("valve", "MJCF scene: valve, knob or gaiting")
-    real_time_factor: float = _doc(1.0, "sim seconds per wall second; 0 = as fast as possible")
-    joint_state_rate: float = _doc(100.0, "rate (Hz, sim time) of /clock and joint states")
-    camera_rate: float = _doc(30.0, "rate (Hz, sim time) of camera frames or object poses")
-    render: bool = _doc(True, "render /camera/image_raw; false = fast mode: /object/pose and "
+    scene: str = param("valve", "MJCF scene: valve, knob or gaiting")
+    real_time_factor: float = param(1.0, "sim seconds per wall second; 0 = as fast as possible")
+    joint_state_rate: float = param(100.0, "rate (Hz, sim time) of /clock and joint states")
+    camera_rate: float = param(30.0, "rate (Hz, sim time) of camera frames or object poses")
+    render: bool = param(True, "render /camera/image_raw; false = fast mode: /object/pose and "
                               "/object/visible from ground truth")
-    image_width: int = _doc(640, "camera image width (px)")
-    image_height: int = _doc(480, "camera image height (px)")
-    palm_frame: str = _doc("palm", "frame_id of object poses")
-    camera_frame: str = _doc("camera", "frame_id of camera images")
-    crane_timeout: float = _doc(40.0, "longest wait (s, wall clock) of a /crane/reset call")
-    seed: int = _doc(0, "seed of the sim's random numbers (valve start angle, noise)")
-    randomize_friction: float = _doc(0.0, "relative spread of geom friction (0 = off)")
-    randomize_damping: float = _doc(0.0, "relative spread of joint damping (0 = off)")
-    randomize_valve_friction: float = _doc(0.0, "relative spread of breakaway torques (0 = off)")
-    randomize_mass: float = _doc(0.0, "relative spread of body masses (0 = off)")
-    sensor_noise: float = _doc(0.0, "std of motor/valve angle noise (rad; 0 = off)")
+    image_width: int = param(640, "camera image width (px)")
+    image_height: int = param(480, "camera image height (px)")
+    palm_frame: str = param("palm", "frame_id of object poses")
+    camera_frame: str = param("camera", "frame_id of camera images")
+    crane_timeout: float = param(40.0, "longest wait (s, wall clock) of a /crane/reset call")
+    seed: int = param(0, "seed of the sim's random numbers (valve start angle, noise)")
+    randomize_friction: float = param(0.0, "relative spread of geom friction (0 = off)")
+    randomize_damping: float = param(0.0, "relative spread of joint damping (0 = off)")
+    randomize_valve_friction: float = param(0.0, "relative spread of breakaway torques (0 = off)")
+    randomize_mass: float = param(0.0, "relative spread of body masses (0 = off)")
+    sensor_noise: float = param(0.0, "std of motor/valve angle noise (rad; 0 = off)")
 
 
 def ros_time(t: float) -> Time:
@@ -73,12 +70,7 @@ class SimNode(Node):
 
     def __init__(self):
         super().__init__("sim")
-        self.config = SimNodeConfig()
-        for f in fields(SimNodeConfig):
-            value = self.declare_parameter(
-                f.name, getattr(self.config, f.name),
-                ParameterDescriptor(description=f.metadata["doc"], read_only=True)).value
-            setattr(self.config, f.name, value)
+        self.config = declare_config(self, SimNodeConfig)
         c = self.config
         if c.joint_state_rate <= 0 or c.camera_rate <= 0 or c.real_time_factor < 0:
             raise ValueError("rates must be positive and real_time_factor >= 0")

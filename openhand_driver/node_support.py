@@ -1,5 +1,5 @@
-"""What the Dynamixel nodes (hand driver, valve encoder, reset crane) share: parameters, the
-bus, diagnostics, the run loop."""
+"""What the nodes share: config dataclasses as ROS parameters; and for the Dynamixel nodes
+(hand driver, valve encoder, reset crane) the bus, diagnostics and the run loop."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import dataclasses
 import signal
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -15,15 +15,18 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from openhand_driver.bus import DynamixelBus
 from openhand_driver.emulated_bus import EmulatedBus
 from openhand_driver.executor import PoolExecutor
 from openhand_driver.motors import Motor
+from openhand_driver.params import field_docs
 from openhand_driver.report import StatusReport
 
 EMULATED = "emulated"
+T = TypeVar("T")
 
 
 def declare(node: Node, name: str, default: Any, description: str) -> Any:
@@ -40,11 +43,27 @@ def declare(node: Node, name: str, default: Any, description: str) -> Any:
     return value
 
 
-def declare_config(node: Node, cls: type, prefix: str = "") -> Any:
-    """Declare one parameter per field of a config dataclass (defaults and docs from the
-    fields) and build the dataclass from the values given."""
-    return cls(**{f.name: declare(node, prefix + f.name, f.default, f.metadata.get("doc", ""))
-                  for f in dataclasses.fields(cls)})
+def declare_config(node: Node, cls: type[T], prefix: str = "") -> T:
+    """Declare a read-only parameter `prefix + field` for every field of the dataclass `cls`
+    (default and description from the field, see `params.field_docs`); return the config.
+
+    Floats accept integers (`-p dt:=1`); list fields are typed by their element annotation
+    (`list[float]` -> double array, `list[str]` -> string array) so an empty default works.
+    """
+    docs = field_docs(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        name = prefix + f.name
+        if isinstance(default, list):
+            kind = (Parameter.Type.STRING_ARRAY if "str" in str(f.type)
+                    else Parameter.Type.DOUBLE_ARRAY)
+            descriptor = ParameterDescriptor(description=docs.get(f.name, ""), read_only=True)
+            value = node.declare_parameter(name, kind, descriptor).value
+            values[f.name] = list(default) if value is None else list(value)
+        else:
+            values[f.name] = declare(node, name, default, docs.get(f.name, ""))
+    return cls(**values)
 
 
 def declare_motor(node: Node, default: Motor) -> Motor:
