@@ -65,8 +65,11 @@ class LearnerNode(Node):
         self.action_pub = self.create_publisher(Float64MultiArray, "/mopac/action", RELIABLE)
         self.status_pub = self.create_publisher(DiagnosticStatus, "/mopac/learner/status", 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        # acting runs on the executor's own thread (no hand-over to a pool thread); the rest,
+        # /mopac/save included (it waits for the training process), on pool threads
+        self.acting = MutuallyExclusiveCallbackGroup()
         self.create_subscription(Float64MultiArray, "/mopac/observation", self.on_observation,
-                                 RELIABLE, callback_group=MutuallyExclusiveCallbackGroup())
+                                 RELIABLE, callback_group=self.acting)
         self.create_subscription(Float64MultiArray, "/mopac/transition", self.on_transition,
                                  QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
                                  callback_group=MutuallyExclusiveCallbackGroup())
@@ -135,7 +138,7 @@ class LearnerNode(Node):
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
     node = LearnerNode()
-    executor = BackgroundExecutor(node)
+    executor = BackgroundExecutor(node, inline=[node.acting])
     node.get_logger().info("ready: acting on /mopac/observation")
     code = 0
     try:

@@ -4,7 +4,9 @@ acting). Config parameters: `openhand_driver.node_support.declare_config`."""
 from __future__ import annotations
 
 import threading
+from collections.abc import Iterable
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -14,12 +16,13 @@ from openhand_driver.executor import PoolExecutor
 class BackgroundExecutor:
     """An executor spun by a thread until `stop()`, beside the node's own loop: callbacks on
     that thread (`threads` = 1: no hand-over to a pool, the least latency, for nodes whose
-    callbacks never block) or on a `PoolExecutor` of `threads` threads. `stop` joins the
-    thread before shutting the executor down, so no callback is scheduled into a closed pool."""
+    callbacks never block) or on a `PoolExecutor` of `threads` threads, except the `inline`
+    callback groups, which run on the spinning thread. `stop` joins the thread before shutting
+    the executor down, so no callback is scheduled into a closed pool."""
 
-    def __init__(self, node: Node, threads: int = 3):
+    def __init__(self, node: Node, threads: int = 3, inline: Iterable[CallbackGroup] = ()):
         self.executor = (SingleThreadedExecutor() if threads == 1
-                         else PoolExecutor(num_threads=threads))
+                         else PoolExecutor(num_threads=threads, inline=inline))
         self.executor.add_node(node)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name="ros-executor", daemon=True)

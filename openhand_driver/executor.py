@@ -7,13 +7,17 @@ the same task to the pool over and over, holding the GIL the pool threads need t
 measured here, the env node (300 sensor messages/s) used 95 % of a core and its action latency
 p50 was 25 ms. `PoolExecutor` hands a callback over once and waits (GIL released) until a pool
 thread has picked it up; with a fixed rclpy it behaves the same.
+
+Callbacks of the groups given as `inline` run on the spinning thread itself, without the
+hand-over (for short, latency-critical callbacks such as the learner's acting).
 """
 
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import (
     ConditionReachedException,
     ExternalShutdownException,
@@ -28,15 +32,25 @@ PICKUP_WAIT = 0.1
 
 
 class PoolExecutor(MultiThreadedExecutor):
-    """A MultiThreadedExecutor that submits each ready callback once."""
+    """A MultiThreadedExecutor that submits each ready callback once, and runs the callbacks of
+    the `inline` groups on the spinning thread."""
+
+    def __init__(self, num_threads: int | None = None,
+                 inline: Iterable[CallbackGroup] = ()) -> None:
+        super().__init__(num_threads=num_threads)
+        self.inline = list(inline)
 
     def _spin_once_impl(self, timeout_sec: float | None = None,
                         wait_condition: Callable[[], bool] = lambda: False) -> None:
         try:
-            handler, _entity, _node = self.wait_for_ready_callbacks(
+            handler, entity, _node = self.wait_for_ready_callbacks(
                 timeout_sec, None, wait_condition)
         except (ExternalShutdownException, ShutdownException, TimeoutException,
                 ConditionReachedException):
+            return
+        if entity is not None and any(entity.callback_group is g for g in self.inline):
+            handler()
+            handler.result()  # a callback's exception ends the spin, as in rclpy
             return
         picked_up = threading.Event()
 
@@ -48,4 +62,4 @@ class PoolExecutor(MultiThreadedExecutor):
         picked_up.wait(PICKUP_WAIT)
         for future in [f for f in self._futures if f.done()]:
             self._futures.remove(future)
-            future.result()  # a callback's exception ends the spin, as in rclpy
+            future.result()
