@@ -70,12 +70,8 @@ _TASKS: dict[str, dict[str, Any]] = {
     "InvertedPendulum": {"target_entropy": -0.05, "mbpo_horizon": (1, 1, 1, 1),
                          "updates_per_step": 10, "random_steps": 500, "epoch_length": 250,
                          "mopac_horizon": (1, 1, 5, 5)},
-    # MPR on the hand: the K returns of a start state differ by only ~0.2-1 (docs/benchmarks/
-    # study.md), so lambda is relative to their spread, and samples are ranked on the mean model
     "OpenHand": {"target_entropy": -4.0, "mbpo_horizon": (1, 1, 1, 1), "random_steps": 250,
-                 "epoch_length": 250, "mopac_horizon": (0, 10, 2, 5),
-                 "mopac_mpr": {"temperature": 0.1, "relative_temperature": True,
-                               "mean_model": True}},
+                 "epoch_length": 250, "mopac_horizon": (0, 10, 2, 5)},
 }
 
 
@@ -94,7 +90,6 @@ def preset(env_id: str, algo: str, **overrides: Any) -> AgentConfig:
     if algo == "mopac":
         cfg.real_ratio = task.get("mopac_real_ratio", 0.8)
         cfg.rollout_horizon = task.get("mopac_horizon", (1, 1, 5, 5))
-        cfg.mpr = dataclasses.replace(cfg.mpr, **task.get("mopac_mpr", {}))
     elif algo == "mbpo":
         cfg.real_ratio = 0.05
         cfg.rollout_horizon = task.get("mbpo_horizon", (1, 1, 1, 1))
