@@ -44,6 +44,9 @@ class MPRConfig:
     mean_model: bool = False
     """evaluate the samples and replay a_MPR with each member's mean prediction, so the weights
     rank actions rather than the model's sampling noise, which the replay would not draw again"""
+    bf16: bool = False
+    """run model, policy and value in bfloat16 (CPU autocast; AMX makes the rollouts ~2x faster
+    on this machine, docs/benchmarks/study.md), everything kept and stored in float32"""
     chunk: int = 250
     """start states evaluated per batched pass (chunk * K rows; ~250 keeps the activations in
     the allocator's cache instead of fresh pages, measured fastest in bench/bench_model.py)"""
@@ -72,9 +75,10 @@ def discounted_return(model_env: ModelEnv, obs: torch.Tensor, members: torch.Ten
     ret = torch.zeros(len(obs))
     alive = torch.ones(len(obs), dtype=torch.bool)
     executed, steps, discount = [], [], 1.0
-    for t in range(horizon):
-        act = act_fn(t, obs)
+    for t in range(horizon):  # (float(): results stay float32 under a bf16 autocast)
+        act = act_fn(t, obs).float()
         rew, next_obs, done = model_env.step(obs, act, members, deterministic)
+        rew, next_obs = rew.float(), next_obs.float()
         ret += discount * alive * rew
         steps.append((obs, act, rew, next_obs, done, alive))
         executed.append(act)
@@ -82,7 +86,7 @@ def discounted_return(model_env: ModelEnv, obs: torch.Tensor, members: torch.Ten
         discount *= gamma
         obs = next_obs
     if value is not None:
-        ret += discount * alive * value(obs)
+        ret += discount * alive * value(obs).float()
     return ret, torch.stack(executed), steps
 
 
@@ -100,16 +104,20 @@ def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, v
         return (act + cfg.noise_std * torch.randn_like(act)).clamp(-1.0, 1.0)
 
     steps, stats = [], {"mpr/return": 0.0, "mpr/sample_return": 0.0, "mpr/weight_max": 0.0}
+    bf16 = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16)
     for s0 in start_obs.split(cfg.chunk):
         n = len(s0)
         members = model_env.model.random_elites(n)
-        sample_ret, executed, _ = discounted_return(
-            model_env, s0.repeat_interleave(k, 0), members.repeat_interleave(k), horizon, gamma,
-            value, noisy_policy, cfg.mean_model)
+        with bf16:
+            sample_ret, executed, _ = discounted_return(
+                model_env, s0.repeat_interleave(k, 0), members.repeat_interleave(k), horizon,
+                gamma, value, noisy_policy, cfg.mean_model)
         w = importance_weights(sample_ret.view(n, k), cfg.temperature, cfg.relative_temperature)
         a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
-        ret, _, chunk_steps = discounted_return(model_env, s0, members, horizon, gamma, value,
-                                                lambda t, _obs, a=a_mpr: a[t], cfg.mean_model)
+        with bf16:
+            ret, _, chunk_steps = discounted_return(model_env, s0, members, horizon, gamma,
+                                                    value, lambda t, _obs, a=a_mpr: a[t],
+                                                    cfg.mean_model)
         steps += chunk_steps
         stats["mpr/return"] += ret.sum().item()
         stats["mpr/sample_return"] += sample_ret.sum().item() / k

@@ -11,6 +11,7 @@ from mopac_core.mpr import (
     importance_weights,
     model_predictive_rollouts,
 )
+from mopac_core.networks import TanhGaussianPolicy, ValueNet
 from tests.mopac_core.known_models import PointMass, ZeroPolicy
 
 
@@ -131,3 +132,23 @@ def test_mean_model_replays_exactly_what_the_weights_ranked():
     assert replayed == pytest.approx(best, abs=1e-5)
     best, replayed = best_sample_and_mpr(mean_model=False)
     assert abs(replayed - best) > 1e-3
+
+
+def test_bf16_rollouts_store_float32_and_agree_with_float32():
+    torch.manual_seed(0)
+    model = ProbabilisticEnsemble(3, 2, EnsembleConfig(hidden=64, members=4, elites=2))
+    env = ModelEnv(model, lambda obs: torch.zeros(len(obs), dtype=torch.bool))
+    policy, value = TanhGaussianPolicy(3, 2, (64, 64)), ValueNet(3, (64, 64))
+    start = torch.randn(400, 3)
+    results = {}
+    for bf16 in (False, True):
+        torch.manual_seed(1)
+        cfg = MPRConfig(num_samples=20, noise_std=0.3, bf16=bf16, chunk=100)
+        results[bf16] = model_predictive_rollouts(env, policy, value, start, 3, 0.99, cfg)
+    (ref, ref_stats), (low, low_stats) = results[False], results[True]
+    for field in ("obs", "act", "rew", "next_obs", "done"):
+        assert getattr(low, field).dtype == torch.float32
+    assert len(low) == len(ref) == 400 * 3 and low.act.abs().max() <= 1.0
+    spread = ref.rew.std().item()
+    for key in ("mpr/return", "mpr/sample_return"):
+        assert abs(low_stats[key] - ref_stats[key]) < 0.01 * spread
