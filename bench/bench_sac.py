@@ -2,7 +2,11 @@
 Stable-Baselines3's SAC, side by side in one run, at 1 and 2 torch threads.
 
 Both time sampling a batch from their replay buffer plus one full update (critics, actor,
-temperature, targets). Run: .venv/bin/python bench/bench_sac.py [--steps 300]
+temperature, targets). Also counts each update's matmul FLOPs (forward and backward,
+`torch.utils.flop_counter`) and sets them against this machine's sgemm rate measured in the same
+run, at 2048^2 (peak) and at the updates' own 256^3 size: the time an update would take if every
+matmul ran at that rate, a floor no implementation of the same arithmetic goes below.
+Run: .venv/bin/python bench/bench_sac.py [--steps 300]
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ import time
 import gymnasium as gym
 import numpy as np
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
 from mopac_core.agents import SACAgent
 from mopac_core.config import preset
@@ -20,7 +25,22 @@ from mopac_core.config import preset
 OBS, ACT, BATCH = 11, 3, 256
 
 
-def time_ours(steps: int) -> float:
+def _flops(fn) -> int:
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return counter.get_total_flops()
+
+
+def sgemm_gflops(n: int, repeats: int = 20) -> float:
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * n**3 * repeats / (time.perf_counter() - start) / 1e9
+
+
+def time_ours(steps: int) -> tuple[float, int]:
     agent = SACAgent(OBS, ACT, preset("Hopper-v5", "sac", random_steps=0))
     rng = np.random.default_rng(0)
     agent.env_buffer.add(rng.normal(size=(10_000, OBS)), rng.uniform(-1, 1, (10_000, ACT)),
@@ -28,13 +48,14 @@ def time_ours(steps: int) -> float:
                          np.zeros(10_000))
     for _ in range(20):
         agent.sac.update(agent._batch())
+    flops = _flops(lambda: agent.sac.update(agent._batch()))
     start = time.perf_counter()
     for _ in range(steps):
         agent.sac.update(agent._batch())
-    return (time.perf_counter() - start) / steps
+    return (time.perf_counter() - start) / steps, flops
 
 
-def time_sb3(steps: int) -> float:
+def time_sb3(steps: int) -> tuple[float, int]:
     from stable_baselines3 import SAC
 
     env = gym.make("Hopper-v5")
@@ -47,9 +68,10 @@ def time_sb3(steps: int) -> float:
                                 np.zeros(1), [{}])
     model._setup_learn(total_timesteps=1)
     model.train(gradient_steps=20, batch_size=BATCH)
+    flops = _flops(lambda: model.train(gradient_steps=1, batch_size=BATCH))
     start = time.perf_counter()
     model.train(gradient_steps=steps, batch_size=BATCH)
-    return (time.perf_counter() - start) / steps
+    return (time.perf_counter() - start) / steps, flops
 
 
 def main() -> None:
@@ -57,11 +79,17 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=300)
     args = parser.parse_args()
     print(f"SAC gradient step, batch {BATCH}, 2x256, obs {OBS}, act {ACT}")
-    print(f"{'threads':>7} | {'ours ms':>8} | {'SB3 ms':>8} | ours/SB3")
+    print(f"{'threads':>7} | {'ours ms':>8} | {'SB3 ms':>8} | ours/SB3 | {'ours MFLOP':>10} | "
+          f"{'SB3 MFLOP':>9} | sgemm 2048 / 256 GFLOP/s | ours at 2048 / 256 rate ms | "
+          f"1/3 SB3 ms")
     for threads in (1, 2):
         torch.set_num_threads(threads)
-        ours, sb3 = time_ours(args.steps), time_sb3(args.steps)
-        print(f"{threads:>7} | {ours * 1e3:8.2f} | {sb3 * 1e3:8.2f} | {ours / sb3:.2f}")
+        (ours, ours_flops), (sb3, sb3_flops) = time_ours(args.steps), time_sb3(args.steps)
+        peak, small = sgemm_gflops(2048), sgemm_gflops(256, repeats=2000)
+        print(f"{threads:>7} | {ours * 1e3:8.2f} | {sb3 * 1e3:8.2f} | {ours / sb3:8.2f} | "
+              f"{ours_flops / 1e6:10.0f} | {sb3_flops / 1e6:9.0f} | {peak:10.0f} / {small:5.0f}"
+              f"      | {ours_flops / peak / 1e6:12.2f} / {ours_flops / small / 1e6:5.2f}"
+              f"     | {sb3 * 1e3 / 3:10.2f}")
 
 
 if __name__ == "__main__":
