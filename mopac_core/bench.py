@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from mopac_core.config import ALGOS, AgentConfig, apply_override, from_dict, preset, to_dict
-from mopac_core.plot import load_curve
+from mopac_core.plot import load_curve, save_figure
 
 
 @dataclass(frozen=True)
@@ -330,12 +330,7 @@ def plot_task(specs: Sequence[RunSpec], task: str, out: str | Path,
     ax.set_ylabel("eval return (mean, 95 % CI over seeds)")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    path = Path(out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out)
 
 
 def report(specs: Sequence[RunSpec], out: str | Path,

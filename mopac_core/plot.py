@@ -57,6 +57,13 @@ def plot_runs(paths: list[str | Path], out: str | Path, metric: str = "eval/retu
         ax.set_ylabel(metric)
         ax.grid(alpha=0.3)
         ax.legend()
+    return save_figure(fig, out)
+
+
+def save_figure(fig, out: str | Path) -> Path:
+    """Lay out, write (creating the folder) and close a figure; return its path."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -20,7 +20,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
@@ -31,8 +30,7 @@ from std_srvs.srv import SetBool, Trigger
 from mopac_ros.hand_model.model import Randomization
 from mopac_ros.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
-from openhand_driver.executor import PoolExecutor
-from openhand_driver.node_support import declare_config
+from openhand_driver.node_support import declare_config, run
 from openhand_driver.params import param
 
 
@@ -292,9 +290,9 @@ class SimNode(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(array)
 
-    def shutdown(self) -> None:
-        """Stop the physics thread, answer a waiting /crane/reset (so its executor thread ends)
-        and leave the simulated servos torque-off."""
+    def make_safe(self) -> None:
+        """On exit: stop the physics thread, answer a waiting /crane/reset (so its executor
+        thread ends) and leave the simulated servos torque-off."""
         self._running = False
         self._thread.join(5.0)
         self.crane_done.set()
@@ -303,20 +301,7 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        executor = PoolExecutor(num_threads=3)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.shutdown()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run("sim", SimNode, args, threads=3)  # a /crane/reset call waits for the crane in a thread
 
 
 if __name__ == "__main__":
