@@ -18,6 +18,7 @@ import threading
 from collections.abc import Callable, Iterable
 
 from rclpy.callback_groups import CallbackGroup
+from rclpy.context import Context
 from rclpy.executors import (
     ConditionReachedException,
     ExternalShutdownException,
@@ -35,13 +36,14 @@ class PoolExecutor(MultiThreadedExecutor):
     """A MultiThreadedExecutor that submits each ready callback once, and runs the callbacks of
     the `inline` groups on the spinning thread."""
 
-    def __init__(self, num_threads: int | None = None,
-                 inline: Iterable[CallbackGroup] = ()) -> None:
-        super().__init__(num_threads=num_threads)
+    def __init__(self, num_threads: int | None = None, inline: Iterable[CallbackGroup] = (),
+                 *, context: Context | None = None) -> None:
+        super().__init__(num_threads=num_threads, context=context)
         self.inline = list(inline)
 
     def _spin_once_impl(self, timeout_sec: float | None = None,
                         wait_condition: Callable[[], bool] = lambda: False) -> None:
+        self._raise_finished()
         try:
             handler, entity, _node = self.wait_for_ready_callbacks(
                 timeout_sec, None, wait_condition)
@@ -58,8 +60,13 @@ class PoolExecutor(MultiThreadedExecutor):
             picked_up.set()
             handler()
 
-        self._futures.append(self._executor.submit(run))
+        self._executor.submit(run)
+        self._futures.append(handler)  # the task: it holds what the callback raised
         picked_up.wait(PICKUP_WAIT)
-        for future in [f for f in self._futures if f.done()]:
-            self._futures.remove(future)
-            future.result()
+        self._raise_finished()
+
+    def _raise_finished(self) -> None:
+        """Forget finished pool callbacks; re-raise the first exception one of them raised."""
+        for task in [t for t in self._futures if t.done()]:
+            self._futures.remove(task)
+            task.result()
