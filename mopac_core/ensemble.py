@@ -50,6 +50,10 @@ class EnsembleConfig:
     """hard cap on epochs per fit"""
     logvar_penalty: float = 0.01
     """coefficient on sum(max_logvar) - sum(min_logvar)"""
+    inference_rows: int = 512
+    """rows per member evaluated at a time without gradients (all members still in one batched
+    product per layer): the activations stay in cache, 60 % instead of 42 % of this machine's
+    sgemm rate for 8192 rows per member (bench/bench_model.py)"""
 
 
 class ProbabilisticEnsemble(nn.Module):
@@ -76,20 +80,29 @@ class ProbabilisticEnsemble(nn.Module):
     def forward(self, x: torch.Tensor, members: torch.Tensor | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor]:
         """x [E', B, in] raw inputs -> mean, logvar [E', B, 1 + o] of the chosen members
-        (all E when `members` is None)."""
+        (all E when `members` is None). Without gradients, B is taken `inference_rows` at a
+        time."""
+        params = [(layer.weight, layer.bias) if members is None
+                  else (layer.weight[members], layer.bias[members]) for layer in self.layers]
         x = ((x - self.in_mean) / self.in_std).clamp_(-INPUT_CLAMP, INPUT_CLAMP)
-        inplace = not torch.is_grad_enabled()  # autograd needs silu's input
-        for i, layer in enumerate(self.layers):
-            w, b = layer.weight, layer.bias
-            if members is not None:
-                w, b = w[members], b[members]
-            x = torch.baddbmm(b, x, w)
-            if i < len(self.layers) - 1:
-                x = F.silu(x, inplace=inplace)
-        mean, logvar = x.chunk(2, dim=-1)
+        if torch.is_grad_enabled():  # autograd needs silu's input: not in place
+            out = self._mlp(x, params, inplace=False)
+        else:
+            out = torch.cat([self._mlp(rows, params, inplace=True)
+                             for rows in x.split(self.cfg.inference_rows, dim=1)], dim=1)
+        mean, logvar = out.chunk(2, dim=-1)
         logvar = self.max_logvar - F.softplus(self.max_logvar - logvar)
         logvar = self.min_logvar + F.softplus(logvar - self.min_logvar)
         return mean, logvar
+
+    @staticmethod
+    def _mlp(x: torch.Tensor, params: list[tuple[torch.Tensor, torch.Tensor]],
+             inplace: bool) -> torch.Tensor:
+        for i, (w, b) in enumerate(params):
+            x = torch.baddbmm(b, x, w)
+            if i < len(params) - 1:
+                x = F.silu(x, inplace=inplace)
+        return x
 
     @torch.no_grad()
     def predict(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -88,3 +88,17 @@ def test_log_variance_stays_bounded_and_extreme_inputs_give_no_nan():
     assert torch.isfinite(model.max_logvar).all() and (model.max_logvar > model.min_logvar).all()
     rew_pred, _next_pred = model.step(extreme, torch.full((3, 1), 1e9), model.random_elites(3))
     assert torch.isfinite(rew_pred).all()
+
+
+def test_inference_in_row_chunks_equals_one_pass():
+    torch.manual_seed(0)
+    model = ProbabilisticEnsemble(3, 2, _small(members=4, elites=2, inference_rows=16))
+    x = torch.randn(4, 100, 5)  # 100 rows per member: 7 chunks, the last one short
+    mean, logvar = model(x)  # gradients on: one pass
+    with torch.no_grad():
+        chunked_mean, chunked_logvar = model(x)
+        members = torch.tensor([3, 1])
+        sub_mean, _ = model(x[members], members)
+    torch.testing.assert_close(chunked_mean, mean.detach())
+    torch.testing.assert_close(chunked_logvar, logvar.detach())
+    torch.testing.assert_close(sub_mean, mean.detach()[members])
