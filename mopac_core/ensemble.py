@@ -74,7 +74,7 @@ class ProbabilisticEnsemble(nn.Module):
         self.register_buffer("in_mean", torch.zeros(in_dim))
         self.register_buffer("in_std", torch.ones(in_dim))
         self.register_buffer("elites", torch.arange(cfg.elites))
-        self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr)
+        self.optimizer = torch.optim.Adam(self.parameters(), lr=cfg.lr, fused=True)
 
     # -- evaluation -------------------------------------------------------------------------
     def forward(self, x: torch.Tensor, members: torch.Tensor | None = None
