@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import copy
 from abc import ABC, abstractmethod
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -94,7 +93,7 @@ class Agent(ABC):
     def reset(self) -> None:  # noqa: B027 - optional hook, most agents keep no episode state
         """Called at the start of every episode (train or eval)."""
 
-    def actor(self) -> Callable[[np.ndarray, bool], np.ndarray]:
+    def actor(self) -> Actor:
         """(obs [o], deterministic) -> action: a copy of the current policy (or planner) that
         stays valid and consistent while this agent trains in another thread. Random warm-up
         actions are not included: `act` adds them."""
@@ -276,6 +275,7 @@ class Actor:
 
     def __init__(self, cfg: AgentConfig, obs_dim: int, act_dim: int, state: dict[str, Any],
                  termination: TerminationFn | None = None):
+        self.obs_dim, self.act_dim = obs_dim, act_dim
         self.policy: TanhGaussianPolicy | None = None
         self.planner: MPPIPlanner | None = None
         if "policy" in state:

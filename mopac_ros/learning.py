@@ -27,12 +27,26 @@ import numpy as np
 import torch
 
 from mopac_core import checkpoint
-from mopac_core.agents import Agent, make_agent
+from mopac_core.agents import Actor, Agent, make_agent
 from mopac_core.config import AgentConfig, apply_override, from_dict, preset, to_dict
 from mopac_core.logger import CSVLogger, progress_line
 from mopac_core.termination import termination_fn
 
 log = logging.getLogger(__name__)
+
+
+def act_or_explore(actor: Actor, obs: np.ndarray, warming_up: bool, deterministic: bool,
+                   rng: np.random.Generator) -> np.ndarray:
+    """The action in [-1, 1]^a for obs [o]: uniform random while `warming_up` (unless
+    `deterministic`, an evaluation), else the actor's. ValueError for an observation of the
+    wrong size or with a non-finite value, so it never reaches the policy."""
+    obs = np.asarray(obs, np.float32)
+    if obs.shape != (actor.obs_dim,) or not np.all(np.isfinite(obs)):
+        raise ValueError(f"observation must be {actor.obs_dim} finite values, "
+                         f"got shape {obs.shape}")
+    if warming_up and not deterministic:
+        return rng.uniform(-1.0, 1.0, actor.act_dim).astype(np.float32)
+    return np.clip(actor(obs, deterministic), -1.0, 1.0)
 
 
 @dataclass
@@ -105,14 +119,8 @@ class Learner:
     # -- acting (any thread) ------------------------------------------------------------------
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Action in [-1, 1]^a for obs [o]: random during warm-up, else the latest policy copy."""
-        obs = np.asarray(obs, np.float32)
-        if obs.shape != (self.cfg.obs_dim,) or not np.all(np.isfinite(obs)):
-            raise ValueError(f"observation must be {self.cfg.obs_dim} finite values, "
-                             f"got shape {obs.shape}")
-        if self.agent.warming_up and not deterministic:
-            return self.agent.rng.uniform(-1.0, 1.0, self.cfg.act_dim).astype(np.float32)
-        actor = self._actor
-        return np.clip(actor(obs, deterministic), -1.0, 1.0)
+        return act_or_explore(self._actor, obs, self.agent.warming_up, deterministic,
+                              self.agent.rng)
 
     # -- learning -----------------------------------------------------------------------------
     def check(self, segments: Mapping[str, np.ndarray]) -> str | None:

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from mopac_core.agents import Actor
-from mopac_ros.learning import Learner, LearnerConfig
+from mopac_ros.learning import Learner, LearnerConfig, act_or_explore
 
 
 def _status(learner: Learner) -> dict[str, Any]:
@@ -173,13 +173,8 @@ class TrainingProcess:
 
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """Action in [-1, 1]^a for obs [o]: random during warm-up, else the latest policy."""
-        obs = np.asarray(obs, np.float32)
-        if obs.shape != (self.obs_dim,) or not np.all(np.isfinite(obs)):
-            raise ValueError(f"observation must be {self.obs_dim} finite values, "
-                             f"got shape {obs.shape}")
-        if self.status.get("warming_up") and not deterministic:
-            return self._rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
-        return np.clip(self._actor(obs, deterministic), -1.0, 1.0)
+        return act_or_explore(self._actor, obs, bool(self.status.get("warming_up")),
+                              deterministic, self._rng)
 
     def observe(self, segments: Mapping[str, np.ndarray]) -> None:
         """Queue one transition for the child (it validates, counts rejects in `status`)."""
