@@ -35,9 +35,9 @@ from mopac_ros.episodes import (
     LatencyStats,
     SensorCache,
 )
-from mopac_ros.node_support import BackgroundExecutor
 from mopac_ros.segments import SegmentError
 from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, ActionMap, TaskStep, make_task
+from openhand_driver.executor import BackgroundExecutor
 from openhand_driver.node_support import declare_config
 
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

@@ -26,9 +26,9 @@ from std_srvs.srv import Trigger
 
 from mopac_ros import segments
 from mopac_ros.learning import LearnerConfig
-from mopac_ros.node_support import BackgroundExecutor
 from mopac_ros.segments import SegmentError
 from mopac_ros.training_process import TrainingProcess
+from openhand_driver.executor import BackgroundExecutor
 from openhand_driver.node_support import declare_config
 
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

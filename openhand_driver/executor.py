@@ -10,6 +10,9 @@ thread has picked it up; with a fixed rclpy it behaves the same.
 
 Callbacks of the groups given as `inline` run on the spinning thread itself, without the
 hand-over (for short, latency-critical callbacks such as the learner's acting).
+
+`BackgroundExecutor` spins an executor in a thread beside a node's own loop (the env node's
+control loop, the learner's wait for its training process).
 """
 
 from __future__ import annotations
@@ -24,8 +27,10 @@ from rclpy.executors import (
     ExternalShutdownException,
     MultiThreadedExecutor,
     ShutdownException,
+    SingleThreadedExecutor,
     TimeoutException,
 )
+from rclpy.node import Node
 
 # The longest the spinning thread waits for a pool thread to pick a callback up (s). Only reached
 # when every pool thread is busy; the callback stays queued and runs when one is free.
@@ -70,3 +75,34 @@ class PoolExecutor(MultiThreadedExecutor):
         for task in [t for t in self._futures if t.done()]:
             self._futures.remove(task)
             task.result()
+
+
+class BackgroundExecutor:
+    """An executor spun by a thread until `stop()`, beside the node's own loop: callbacks on
+    that thread (`threads` = 1: no hand-over to a pool, the least latency, for nodes whose
+    callbacks never block; `inline` is then moot, every callback is inline) or on a
+    `PoolExecutor` of `threads` threads, except the `inline` callback groups, which run on the
+    spinning thread. `stop` joins the thread before shutting the executor down, so no callback
+    is scheduled into a closed pool."""
+
+    def __init__(self, node: Node, threads: int = 3, inline: Iterable[CallbackGroup] = ()):
+        self.executor = (SingleThreadedExecutor() if threads == 1
+                         else PoolExecutor(num_threads=threads, inline=inline))
+        self.executor.add_node(node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name="ros-executor", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.executor.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:
+                if self.executor.context.ok():  # a real error, not a shutdown race (Ctrl-C)
+                    raise
+                return
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10.0)
+        self.executor.shutdown()
