@@ -20,6 +20,8 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -107,18 +109,37 @@ class EnvNode(Node):
         self.reset_client = self.create_client(Trigger, "/crane/reset")
         self.create_timer(1.0, self.publish_diagnostics)
         self.finished = threading.Event()
+        # The control loop sleeps on this until the clock moves (each /clock message in sim
+        # time; the clock's jump callback) or an action comes, instead of polling.
+        self._woken = threading.Condition()
+        self._clock_jumps = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=1),
+                          min_backward=Duration(nanoseconds=-1), on_clock_change=True),
+            post_callback=lambda _jump: self._wake())
 
     # -- clock --------------------------------------------------------------------------------
     def now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _wake(self) -> None:
+        with self._woken:
+            self._woken.notify_all()
+
+    def _sleep(self, until: float, wall_cap: float) -> None:
+        """With `_woken` held: sleep until woken, the node's clock may have reached `until`
+        (s; the wait is that long in wall time, exact for system time) or `wall_cap`
+        (monotonic s)."""
+        self._woken.wait(max(0.0, min(until - self.now(), wall_cap - time.monotonic(), 0.1)))
 
     def wait_clock(self, start: float, duration: float) -> None:
         """Wait until the node's clock reaches start + duration (s). Gives up early if the
         clock jumps back (a restarted sim) or after a wall-clock cap (a stopped /clock): the
         staleness check then decides whether the episode can go on."""
         cap = time.monotonic() + 10.0 * duration + WALL_SENSOR_TIMEOUT
-        while start <= self.now() < start + duration and time.monotonic() < cap and rclpy.ok():
-            time.sleep(0.001)
+        with self._woken:
+            while (start <= self.now() < start + duration and time.monotonic() < cap
+                   and rclpy.ok()):
+                self._sleep(start + duration, cap)
 
     # -- callbacks ----------------------------------------------------------------------------
     def _sensor_update(self, update, *args) -> None:
@@ -182,6 +203,7 @@ class EnvNode(Node):
             self._action = parts["action"].copy()
             self._action_event.set()
             self.latency.add(time.monotonic() - self._published_at)
+        self._wake()
 
     # -- the control loop ---------------------------------------------------------------------
     def run(self) -> None:
@@ -274,12 +296,14 @@ class EnvNode(Node):
 
     def wait_for_action(self, step: int, deadline: float) -> np.ndarray | None:
         wall_cap = time.monotonic() + 10.0 * self.cfg.action_timeout + 1.0
-        while rclpy.ok():
-            if self._action_event.wait(0.001):
-                with self._action_lock:
-                    return self._action
-            if self.now() >= deadline or time.monotonic() > wall_cap:
-                return None
+        with self._woken:
+            while rclpy.ok():
+                if self._action_event.is_set():
+                    with self._action_lock:
+                        return self._action
+                if self.now() >= deadline or time.monotonic() > wall_cap:
+                    return None
+                self._sleep(deadline, wall_cap)
         return None
 
     def reset_object(self) -> None:
