@@ -9,6 +9,8 @@ the first env step at which the eval return reached `--threshold`.
 
 Run: .venv/bin/python bench/bench_sample_efficiency.py --env InvertedPendulum-v5 --steps 3000 \
          --seeds 0 1 2 --threshold 1000 [--algos mopac mbpo sac sb3-sac] [--set key=value ...]
+         [--at 1000 2000 3000]
+A second call with the same arguments trains nothing more and prints the tables again.
 """
 
 from __future__ import annotations
@@ -106,6 +108,9 @@ def main() -> None:
     parser.add_argument("--algos", nargs="+", default=[*OURS, "sb3-sac"])
     parser.add_argument("--threshold", type=float, default=1000.0)
     parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument("--at", type=int, nargs="*", default=[],
+                        help="also tabulate the eval return at these env steps, with MoPAC's "
+                             "ratio to each other algorithm (default: 4 points up to --steps)")
     parser.add_argument("--out", default=None, help="default runs/sample_efficiency/ENV")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override for our model-based agents (mopac, mbpo)")
@@ -139,6 +144,30 @@ def main() -> None:
                       else f"not reached (0/{len(reach)})")
         print(f"{algo:>8} | {np.mean(finals):12.1f} +- {np.std(finals):9.1f} | "
               f"{reach_text:>22} | {np.mean(walls):7.0f}")
+    at = args.at or [args.steps * k // 4 for k in (1, 2, 3, 4)]
+    print_at_steps(out, args.algos, args.seeds, at)
+
+
+def return_at(run: Path, step: int) -> float:
+    """The eval return of the last evaluation at or before `step` (NaN if none)."""
+    x, y = load_curve(run)
+    done = np.nonzero(x <= step)[0]
+    return float(y[done[-1]]) if len(done) else float("nan")
+
+
+def print_at_steps(out: Path, algos: list[str], seeds: list[int], steps: list[int]) -> None:
+    """Mean eval return over seeds at equal env steps, and MoPAC's ratio to the others."""
+    means = {algo: [np.mean([return_at(out / algo / f"seed{s}", n) for s in seeds])
+                    for n in steps] for algo in algos}
+    print(f"\neval return at equal env steps (mean of seeds {seeds})")
+    print(f"{'algo':>16} | " + " | ".join(f"{n:>8}" for n in steps))
+    for algo in algos:
+        print(f"{algo:>16} | " + " | ".join(f"{v:8.1f}" for v in means[algo]))
+    if "mopac" in means:
+        for algo in (a for a in algos if a != "mopac"):
+            ratios = [m / o if o > 0 else float("nan")
+                      for m, o in zip(means["mopac"], means[algo], strict=True)]
+            print(f"{'mopac / ' + algo:>16} | " + " | ".join(f"{r:8.2f}" for r in ratios))
 
 
 if __name__ == "__main__":
