@@ -148,17 +148,17 @@ def main() -> None:
     print_at_steps(out, args.algos, args.seeds, at)
 
 
-def return_at(run: Path, step: int) -> float:
-    """The eval return of the last evaluation at or before `step` (NaN if none)."""
+def returns_at(run: Path, steps: list[int]) -> np.ndarray:
+    """The eval return of the last evaluation at or before each of `steps` (NaN if none)."""
     x, y = load_curve(run)
-    done = np.nonzero(x <= step)[0]
-    return float(y[done[-1]]) if len(done) else float("nan")
+    last = np.searchsorted(x, steps, side="right") - 1
+    return np.where(last >= 0, y[np.maximum(last, 0)], np.nan)
 
 
 def print_at_steps(out: Path, algos: list[str], seeds: list[int], steps: list[int]) -> None:
     """Mean eval return over seeds at equal env steps, and MoPAC's ratio to the others."""
-    means = {algo: [np.mean([return_at(out / algo / f"seed{s}", n) for s in seeds])
-                    for n in steps] for algo in algos}
+    means = {algo: np.mean([returns_at(out / algo / f"seed{s}", steps) for s in seeds], axis=0)
+             for algo in algos}
     print(f"\neval return at equal env steps (mean of seeds {seeds})")
     print(f"{'algo':>16} | " + " | ".join(f"{n:>8}" for n in steps))
     for algo in algos:

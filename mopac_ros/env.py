@@ -72,7 +72,6 @@ class EnvNode(Node):
         self._estop = False
 
         self._action_lock = threading.Lock()
-        self._action_event = threading.Event()
         self._expected_step = -1
         self._action: np.ndarray | None = None
         self._published_at = 0.0  # wall time of the pending observation
@@ -201,7 +200,6 @@ class EnvNode(Node):
                 self.counts["late_actions"] += 1
                 return
             self._action = parts["action"].copy()
-            self._action_event.set()
             self.latency.add(time.monotonic() - self._published_at)
         self._wake()
 
@@ -298,8 +296,8 @@ class EnvNode(Node):
         wall_cap = time.monotonic() + 10.0 * self.cfg.action_timeout + 1.0
         with self._woken:
             while rclpy.ok():
-                if self._action_event.is_set():
-                    with self._action_lock:
+                with self._action_lock:
+                    if self._action is not None:
                         return self._action
                 if self.now() >= deadline or time.monotonic() > wall_cap:
                     return None
@@ -352,7 +350,6 @@ class EnvNode(Node):
         self.step_id += 1
         with self._action_lock:
             self._expected_step, self._action = step, None
-            self._action_event.clear()
             self._published_at = time.monotonic()
         self.obs_pub.publish(segments.to_msg(segments.pack(
             {"obs": obs, "step": step, "episode": episode, "evaluation": float(evaluation)})))
