@@ -40,7 +40,7 @@ from mopac_ros.episodes import (
 from mopac_ros.segments import SegmentError
 from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, ActionMap, TaskStep, make_task
 from openhand_driver.executor import BackgroundExecutor
-from openhand_driver.node_support import declare_config
+from openhand_driver.node_support import call_service, declare_config
 
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -265,11 +265,8 @@ class EnvNode(Node):
         if not self.enable_client.wait_for_service(timeout_sec=10.0):
             self.get_logger().warning("/hand/enable not available; assuming torque is on")
             return
-        future = self.enable_client.call_async(SetBool.Request(data=True))
-        deadline = time.monotonic() + 10.0
-        while not future.done() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        result = future.result() if future.done() else None
+        result = call_service(self.enable_client, SetBool.Request(data=True), 10.0,
+                              resend_after=2.0)
         if result is None or not result.success:
             self.get_logger().error(f"/hand/enable failed: {result and result.message}")
 
@@ -307,11 +304,7 @@ class EnvNode(Node):
     def reset_object(self) -> None:
         if not self.reset_client.wait_for_service(timeout_sec=5.0):
             raise EndEpisode("reset failed: /crane/reset not available")
-        future = self.reset_client.call_async(Trigger.Request())
-        deadline = time.monotonic() + self.cfg.reset_timeout
-        while not future.done() and time.monotonic() < deadline and rclpy.ok():
-            time.sleep(0.01)
-        result = future.result() if future.done() else None
+        result = call_service(self.reset_client, Trigger.Request(), self.cfg.reset_timeout)
         if result is None or not result.success:
             raise EndEpisode(f"reset failed: {result.message if result else 'timeout'}")
 

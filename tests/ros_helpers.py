@@ -148,13 +148,19 @@ class RosProbe:
                    what=f"a subscriber on {topic}")
         return pub
 
-    def call(self, srv_type: type, name: str, request: Any, timeout: float = 30.0) -> Any:
+    def call(self, srv_type: type, name: str, request: Any, timeout: float = 30.0,
+             resend_after: float | None = None) -> Any:
+        """The reply to `request`; `resend_after` for idempotent services whose server may have
+        been restarted (see `call_service`)."""
+        from openhand_driver.node_support import call_service
+
         client = self.node.create_client(srv_type, name)
         try:
             wait_until(client.service_is_ready, timeout, what=f"service {name}")
-            future = client.call_async(request)
-            wait_until(future.done, timeout, what=f"reply from {name}")
-            return future.result()
+            reply = call_service(client, request, timeout, resend_after)
+            if reply is None:
+                raise TimeoutError(f"timed out after {timeout:.0f} s waiting for reply from {name}")
+            return reply
         finally:
             self.node.destroy_client(client)
 

@@ -54,7 +54,9 @@ def test_killed_learner_holds_the_hand_resumes_and_loses_no_logged_step(ros_doma
                                    for m in list(transitions)[restarted_at:]), 120,
                        what=f"valid steps after the restart\n{env.output()}")
             before = (run / "checkpoint.pt").stat().st_mtime_ns
-            reply = probe.call(Trigger, "/mopac/save", Trigger.Request(), timeout=120)
+            # the killed learner's service endpoints may not have timed out yet
+            reply = probe.call(Trigger, "/mopac/save", Trigger.Request(), timeout=120,
+                               resend_after=10)
             assert reply.success, reply.message
             assert (run / "checkpoint.pt").stat().st_mtime_ns > before
     # Exit order: env, sim, recorder (it drains and closes its file), then the probe.
