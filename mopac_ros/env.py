@@ -71,7 +71,6 @@ class EnvNode(Node):
         self._hand_wall = 0.0
         self._estop = False
 
-        self._action_lock = threading.Lock()
         self._expected_step = -1
         self._action: np.ndarray | None = None
         self._published_at = 0.0  # wall time of the pending observation
@@ -109,7 +108,8 @@ class EnvNode(Node):
         self.create_timer(1.0, self.publish_diagnostics)
         self.finished = threading.Event()
         # The control loop sleeps on this until the clock moves (each /clock message in sim
-        # time; the clock's jump callback) or an action comes, instead of polling.
+        # time; the clock's jump callback) or an action comes, instead of polling; its lock
+        # guards the pending action (`_expected_step`, `_action`, `_published_at`).
         self._woken = threading.Condition()
         self._clock_jumps = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=Duration(nanoseconds=1),
@@ -195,13 +195,13 @@ class EnvNode(Node):
             self.counts["rejected_actions"] += 1
             self.get_logger().warning(f"action rejected: {err}", throttle_duration_sec=2.0)
             return
-        with self._action_lock:
+        with self._woken:
             if int(parts["step"][0]) != self._expected_step:
                 self.counts["late_actions"] += 1
                 return
             self._action = parts["action"].copy()
             self.latency.add(time.monotonic() - self._published_at)
-        self._wake()
+            self._woken.notify_all()
 
     # -- the control loop ---------------------------------------------------------------------
     def run(self) -> None:
@@ -293,9 +293,8 @@ class EnvNode(Node):
         wall_cap = time.monotonic() + 10.0 * self.cfg.action_timeout + 1.0
         with self._woken:
             while rclpy.ok():
-                with self._action_lock:
-                    if self._action is not None:
-                        return self._action
+                if self._action is not None:
+                    return self._action
                 if self.now() >= deadline or time.monotonic() > wall_cap:
                     return None
                 self._sleep(deadline, wall_cap)
@@ -341,7 +340,7 @@ class EnvNode(Node):
         start = self.now()
         step = self.step_id
         self.step_id += 1
-        with self._action_lock:
+        with self._woken:
             self._expected_step, self._action = step, None
             self._published_at = time.monotonic()
         self.obs_pub.publish(segments.to_msg(segments.pack(
