@@ -9,8 +9,9 @@ the first env step at which the eval return reached `--threshold`.
 
 Run: .venv/bin/python bench/bench_sample_efficiency.py --env InvertedPendulum-v5 --steps 3000 \
          --seeds 0 1 2 --threshold 1000 [--algos mopac mbpo sac sb3-sac] [--set key=value ...]
-         [--at 1000 2000 3000]
-A second call with the same arguments trains nothing more and prints the tables again.
+         [--at 1000 2000 3000] [--window 15000 25000] [--report]
+A second call with the same arguments trains nothing more and prints the tables again;
+`--report` prints them from the runs as they are (also while they train elsewhere).
 """
 
 from __future__ import annotations
@@ -111,12 +112,17 @@ def main() -> None:
     parser.add_argument("--at", type=int, nargs="*", default=[],
                         help="also tabulate the eval return at these env steps, with MoPAC's "
                              "ratio to each other algorithm (default: 4 points up to --steps)")
+    parser.add_argument("--window", type=int, nargs=2, metavar=("FROM", "TO"),
+                        help="also tabulate the mean of the evaluations at env steps FROM..TO "
+                             "(steadier than one evaluation when returns swing between epochs)")
+    parser.add_argument("--report", action="store_true",
+                        help="train nothing: tables and plot from the runs as they are")
     parser.add_argument("--out", default=None, help="default runs/sample_efficiency/ENV")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override for our model-based agents (mopac, mbpo)")
     args = parser.parse_args()
     out = Path(args.out or f"runs/sample_efficiency/{args.env}")
-    for seed in args.seeds:
+    for seed in [] if args.report else args.seeds:
         for algo in args.algos:
             folder = out / algo / f"seed{seed}"
             print(f"== {args.env} {algo} seed {seed} -> {folder}", flush=True)
@@ -127,7 +133,7 @@ def main() -> None:
                 run_ours(args.env, algo, seed, args.steps, folder, overrides, args.eval_episodes)
     print(plot_runs([out], out / "learning_curve.png"))
     print(f"\n{args.env}, {args.steps} env steps, seeds {args.seeds}, threshold "
-          f"{args.threshold:g}")
+          f"{args.threshold:g} (final: each run's last evaluation)")
     print(f"{'algo':>8} | {'final eval (mean +- std)':>24} | {'steps to threshold':>22} | "
           f"{'wall s':>7}")
     for algo in args.algos:
@@ -145,29 +151,44 @@ def main() -> None:
         print(f"{algo:>8} | {np.mean(finals):12.1f} +- {np.std(finals):9.1f} | "
               f"{reach_text:>22} | {np.mean(walls):7.0f}")
     at = args.at or [args.steps * k // 4 for k in (1, 2, 3, 4)]
-    print_at_steps(out, args.algos, args.seeds, at)
+    columns = {f"{n}": {a: [returns_at(out / a / f"seed{s}", n) for s in args.seeds]
+                        for a in args.algos} for n in at}
+    if args.window:
+        lo, hi = args.window
+        columns[f"mean {lo}-{hi}"] = {a: [window_mean(out / a / f"seed{s}", lo, hi)
+                                          for s in args.seeds] for a in args.algos}
+    print_at_steps(columns, args.algos, args.seeds)
 
 
-def returns_at(run: Path, steps: list[int]) -> np.ndarray:
-    """The eval return of the last evaluation at or before each of `steps` (NaN if none)."""
+def returns_at(run: Path, step: int) -> float:
+    """The eval return of the last evaluation at or before env step `step`; NaN before the
+    first evaluation or past the run's last one (a run still training)."""
     x, y = load_curve(run)
-    last = np.searchsorted(x, steps, side="right") - 1
-    return np.where(last >= 0, y[np.maximum(last, 0)], np.nan)
+    last = int(np.searchsorted(x, step, side="right")) - 1
+    return float(y[last]) if last >= 0 and step <= x[-1] else float("nan")
 
 
-def print_at_steps(out: Path, algos: list[str], seeds: list[int], steps: list[int]) -> None:
-    """Mean eval return over seeds at equal env steps, and MoPAC's ratio to the others."""
-    means = {algo: np.mean([returns_at(out / algo / f"seed{s}", steps) for s in seeds], axis=0)
-             for algo in algos}
+def window_mean(run: Path, lo: int, hi: int) -> float:
+    """Mean eval return of the evaluations at env steps lo..hi; NaN until the run reached hi."""
+    x, y = load_curve(run)
+    inside = (x >= lo) & (x <= hi)
+    return float(y[inside].mean()) if len(x) and x[-1] >= hi and inside.any() else float("nan")
+
+
+def print_at_steps(columns: dict[str, dict[str, list[float]]], algos: list[str],
+                   seeds: list[int]) -> None:
+    """Per column (an env step or a window), each algo's mean over seeds (NaN unless every
+    seed has it), then MoPAC's ratio to each other algo."""
+    means = {a: [float(np.mean(col[a])) for col in columns.values()] for a in algos}
     print(f"\neval return at equal env steps (mean of seeds {seeds})")
-    print(f"{'algo':>16} | " + " | ".join(f"{n:>8}" for n in steps))
+    print(f"{'algo':>16} | " + " | ".join(f"{name:>11}" for name in columns))
     for algo in algos:
-        print(f"{algo:>16} | " + " | ".join(f"{v:8.1f}" for v in means[algo]))
+        print(f"{algo:>16} | " + " | ".join(f"{v:11.1f}" for v in means[algo]))
     if "mopac" in means:
         for algo in (a for a in algos if a != "mopac"):
             ratios = [m / o if o > 0 else float("nan")
                       for m, o in zip(means["mopac"], means[algo], strict=True)]
-            print(f"{'mopac / ' + algo:>16} | " + " | ".join(f"{r:8.2f}" for r in ratios))
+            print(f"{'mopac / ' + algo:>16} | " + " | ".join(f"{r:11.2f}" for r in ratios))
 
 
 if __name__ == "__main__":
