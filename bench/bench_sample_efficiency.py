@@ -136,12 +136,12 @@ def main() -> None:
           f"{args.threshold:g} (final: each run's last evaluation)")
     print(f"{'algo':>8} | {'final eval (mean +- std)':>24} | {'steps to threshold':>22} | "
           f"{'wall s':>7}")
+    curves = {(a, s): load_curve(out / a / f"seed{s}") for a in args.algos for s in args.seeds}
     for algo in args.algos:
         finals, reach, walls = [], [], []
         for seed in args.seeds:
-            run = out / algo / f"seed{seed}"
-            x, y = load_curve(run)
-            _, wall = load_curve(run, "time/wall")
+            x, y = curves[algo, seed]
+            _, wall = load_curve(out / algo / f"seed{seed}", "time/wall")
             finals.append(y[-1])
             reach.append(first_reach(x, y, args.threshold))
             walls.append(wall[-1])
@@ -151,26 +151,26 @@ def main() -> None:
         print(f"{algo:>8} | {np.mean(finals):12.1f} +- {np.std(finals):9.1f} | "
               f"{reach_text:>22} | {np.mean(walls):7.0f}")
     at = args.at or [args.steps * k // 4 for k in (1, 2, 3, 4)]
-    columns = {f"{n}": {a: [returns_at(out / a / f"seed{s}", n) for s in args.seeds]
+    columns = {f"{n}": {a: [returns_at(*curves[a, s], n) for s in args.seeds]
                         for a in args.algos} for n in at}
     if args.window:
         lo, hi = args.window
-        columns[f"mean {lo}-{hi}"] = {a: [window_mean(out / a / f"seed{s}", lo, hi)
+        columns[f"mean {lo}-{hi}"] = {a: [window_mean(*curves[a, s], lo, hi)
                                           for s in args.seeds] for a in args.algos}
     print_at_steps(columns, args.algos, args.seeds)
 
 
-def returns_at(run: Path, step: int) -> float:
-    """The eval return of the last evaluation at or before env step `step`; NaN before the
-    first evaluation or past the run's last one (a run still training)."""
-    x, y = load_curve(run)
+def returns_at(x: np.ndarray, y: np.ndarray, step: int) -> float:
+    """Of a curve (env steps x, eval returns y): the return of the last evaluation at or before
+    env step `step`; NaN before the first evaluation or past the run's last one (still
+    training)."""
     last = int(np.searchsorted(x, step, side="right")) - 1
     return float(y[last]) if last >= 0 and step <= x[-1] else float("nan")
 
 
-def window_mean(run: Path, lo: int, hi: int) -> float:
-    """Mean eval return of the evaluations at env steps lo..hi; NaN until the run reached hi."""
-    x, y = load_curve(run)
+def window_mean(x: np.ndarray, y: np.ndarray, lo: int, hi: int) -> float:
+    """Of a curve: the mean return of the evaluations at env steps lo..hi; NaN until the run
+    reached hi."""
     inside = (x >= lo) & (x <= hi)
     return float(y[inside].mean()) if len(x) and x[-1] >= hi and inside.any() else float("nan")
 
