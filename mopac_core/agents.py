@@ -183,8 +183,10 @@ class ModelBasedSACAgent(_ModelBased, SACAgent):
         self._init_model(termination)
         max_h = max(cfg.rollout_horizon[2:])
         rounds_per_epoch = max(1, cfg.epoch_length // cfg.model_train_freq)
-        capacity = cfg.rollout_start_states * max_h * rounds_per_epoch * cfg.model_retain_epochs
-        self.model_buffer = ReplayBuffer(obs_dim, act_dim, capacity)
+        self.retained_rounds = rounds_per_epoch * cfg.model_retain_epochs
+        self.model_buffer = ReplayBuffer(
+            obs_dim, act_dim, cfg.rollout_start_states * max_h * self.retained_rounds)
+        self.round_sizes: list[int] = []  # transitions of each retained round, oldest first
 
     @property
     def horizon(self) -> int:
@@ -205,19 +207,30 @@ class ModelBasedSACAgent(_ModelBased, SACAgent):
         for _ in range(model_rounds):
             start = self.env_buffer.sample(self.cfg.rollout_start_states, self.rng).obs
             rollout, stats = self._rollout(start)
-            self.model_buffer.add(*rollout.numpy())
+            self._store_round(rollout)
             metrics.update(stats, **{"rollout/transitions": float(len(rollout)),
                                      "rollout/horizon": float(self.horizon)})
         return {**metrics, **super()._train(new_steps, 0)}
 
+    def _store_round(self, rollout: Rollout) -> None:
+        """Add a round's transitions to D_model and drop the rounds older than
+        model_retain_epochs (so D_model holds that many epochs whatever the horizon)."""
+        self.model_buffer.add(*rollout.numpy())
+        self.round_sizes.append(len(rollout))
+        while len(self.round_sizes) > self.retained_rounds:
+            self.model_buffer.drop_oldest(self.round_sizes.pop(0))
+
     def state_dict(self) -> dict[str, Any]:
         return {**super().state_dict(), "model": self.model.checkpoint(),
-                "model_buffer": self.model_buffer.state_dict()}
+                "model_buffer": self.model_buffer.state_dict(),
+                "round_sizes": list(self.round_sizes)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         self.model.load_checkpoint(state["model"])
         self.model_buffer.load_state_dict(state["model_buffer"])
+        # checkpoints from before round bookkeeping: what D_model holds counts as one round
+        self.round_sizes = list(state.get("round_sizes", [len(self.model_buffer)]))
 
 
 class MBPOAgent(ModelBasedSACAgent):

@@ -20,7 +20,8 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """Ring buffer of (s, a, r, s', terminated); the oldest transitions are overwritten first."""
+    """Ring buffer of (s, a, r, s', terminated); the oldest transitions are overwritten (or
+    dropped) first. The stored transitions are the `size` slots ending before `pos`."""
 
     FIELDS = ("obs", "act", "rew", "next_obs", "done")
 
@@ -54,21 +55,29 @@ class ReplayBuffer:
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
 
+    def drop_oldest(self, n: int) -> None:
+        """Forget the n oldest transitions (all of them if n >= len)."""
+        self.size = max(0, self.size - int(n))
+
+    def _slots(self, k: np.ndarray) -> np.ndarray:
+        """Slots of the k-th oldest stored transitions."""
+        return (self.pos - self.size + k) % self.capacity
+
     def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
-        return self.batch(rng.integers(0, self.size, batch_size))
+        return self.batch(self._slots(rng.integers(0, self.size, batch_size)))
 
     def batch(self, idx: np.ndarray) -> Batch:
         return Batch(*(torch.from_numpy(getattr(self, f)[idx]) for f in self.FIELDS))
 
     def all(self) -> Batch:
         """Every stored transition, oldest first."""
-        order = np.arange(self.size) if self.size < self.capacity else \
-            (self.pos + np.arange(self.capacity)) % self.capacity
-        return self.batch(order)
+        return self.batch(self._slots(np.arange(self.size)))
 
     def state_dict(self) -> dict:
-        return {"size": self.size, "pos": self.pos,
-                **{f: getattr(self, f)[: self.size].copy() for f in self.FIELDS}}
+        """The stored transitions oldest first (they load into slots 0..size-1)."""
+        order = self._slots(np.arange(self.size))
+        return {"size": self.size, "pos": self.size % self.capacity,
+                **{f: getattr(self, f)[order] for f in self.FIELDS}}
 
     def load_state_dict(self, state: dict) -> None:
         self.size, self.pos = int(state["size"]), int(state["pos"])

@@ -63,3 +63,25 @@ def test_epoch_training_equals_many_step_calls_in_gradient_steps():
     torch.manual_seed(0)
     agent.train()
     assert agent.updates == 150  # 250 observed - 100 random warm-up steps, G = 1
+
+
+def test_model_buffer_keeps_the_rounds_of_the_last_retained_epochs():
+    """D_model holds model_retain_epochs epochs of rollouts while the horizon grows (MBPO's
+    schedule), not as many as a buffer sized for the longest horizon would; and so after a
+    checkpoint round trip."""
+    cfg = tiny_config(ENV, "mbpo", rollout_horizon=(0, 4, 1, 5), model_retain_epochs=1)
+    agent = make_agent(4, 1, cfg, termination_fn(ENV), seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(4):  # epochs of 100 steps, 2 rollout rounds each
+        for _ in range(100):
+            o = rng.normal(size=4) * 0.05
+            agent.observe(o, rng.uniform(-1, 1, 1), 1.0, o * 0.9, False)
+        agent.train()
+    assert len(agent.round_sizes) == agent.retained_rounds == 2
+    assert len(agent.model_buffer) == sum(agent.round_sizes) > 0
+    assert len(agent.model_buffer) < agent.model_buffer.capacity
+    newest = agent.model_buffer.all().obs[-agent.round_sizes[-1]:]
+    resumed = make_agent(4, 1, cfg, termination_fn(ENV), seed=0)
+    resumed.load_state_dict(agent.state_dict())
+    assert resumed.round_sizes == agent.round_sizes
+    np.testing.assert_array_equal(resumed.model_buffer.all().obs[-len(newest):], newest)

@@ -41,3 +41,20 @@ def test_state_dict_round_trip():
     _fill(buf, 10, 3)
     _fill(copy, 10, 3)
     assert buf.all().rew.tolist() == copy.all().rew.tolist()
+
+
+def test_dropping_the_oldest_leaves_only_the_newest_to_sample_and_save():
+    buf = ReplayBuffer(2, 1, 6)
+    _fill(buf, 0, 8)  # wrapped: holds 2..7
+    buf.drop_oldest(3)
+    assert len(buf) == 3 and buf.all().rew.tolist() == [5, 6, 7]
+    assert set(buf.sample(200, np.random.default_rng(0)).rew.tolist()) == {5, 6, 7}
+    _fill(buf, 8, 2)
+    copy = ReplayBuffer(2, 1, 6)
+    copy.load_state_dict(buf.state_dict())
+    assert copy.all().rew.tolist() == buf.all().rew.tolist() == [5, 6, 7, 8, 9]
+    _fill(buf, 10, 4)
+    _fill(copy, 10, 4)
+    assert copy.all().rew.tolist() == buf.all().rew.tolist() == [8, 9, 10, 11, 12, 13]
+    buf.drop_oldest(10)
+    assert len(buf) == 0
