@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -17,6 +18,7 @@ from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 RELIABLE_1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DEEP_BEST_EFFORT = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT)
 STATES = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -33,7 +35,9 @@ def test_commands_move_fingers_clock_runs_at_the_factor_and_estop_cuts_torque(ro
     with NodeProcess("mopac_ros.sim", ros_domain_id,
                      params={"scene": "valve", "render": False, "real_time_factor": 3.0}) as node, \
             RosProbe(ros_domain_id) as probe:
-        states = probe.collect("/hand/joint_states", JointState, qos_profile_sensor_data)
+        # best effort like the publisher, with a history deep enough that a loaded CPU's late
+        # callbacks do not drop messages
+        states = probe.collect("/hand/joint_states", JointState, DEEP_BEST_EFFORT)
         clock = probe.collect("/clock", Clock)
         wait_until(lambda: len(states) > 5 and len(clock) > 5, 60, what="sim topics")
         pub = probe.publisher("/hand/command", JointState, RELIABLE_1)
@@ -54,8 +58,10 @@ def test_commands_move_fingers_clock_runs_at_the_factor_and_estop_cuts_torque(ro
         factor = (seconds(clock[-1].clock) - sim0) / (time.monotonic() - wall0)
         assert 0.6 * 3.0 < factor < 1.1 * 3.0
         # joint states at joint_state_rate (100 Hz) of sim time, whatever the physics timestep
-        stamps = [seconds(m.header.stamp) for m in states[-100:]]
-        assert (stamps[-1] - stamps[0]) / (len(stamps) - 1) == pytest.approx(0.01, rel=0.05)
+        # (single periods are whole timesteps; a span of 10 averages them): the median span, so
+        # that a message lost on the way does not count
+        stamps = np.array([seconds(m.header.stamp) for m in states[-100:]])
+        assert np.median(stamps[10:] - stamps[:-10]) / 10 == pytest.approx(0.01, rel=0.05)
         # e-stop: torque off (zero effort) and enable refused while latched
         estop = probe.publisher("/estop", Bool, LATCHED)
         estop.publish(Bool(data=True))
