@@ -105,7 +105,8 @@ def main() -> None:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="InvertedPendulum-v5")
     parser.add_argument("--steps", type=int, default=3000)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--seeds", type=int, nargs="+", default=None,
+                        help="default 0 1 2; with --report, each algo's seed folders on disk")
     parser.add_argument("--algos", nargs="+", default=[*OURS, "sb3-sac"])
     parser.add_argument("--threshold", type=float, default=1000.0)
     parser.add_argument("--eval-episodes", type=int, default=5)
@@ -122,7 +123,10 @@ def main() -> None:
                         help="override for our model-based agents (mopac, mbpo)")
     args = parser.parse_args()
     out = Path(args.out or f"runs/sample_efficiency/{args.env}")
-    for seed in [] if args.report else args.seeds:
+    train_seeds = args.seeds or [0, 1, 2]
+    seeds = {a: seed_folders(out / a) if args.report and not args.seeds else train_seeds
+             for a in args.algos}
+    for seed in [] if args.report else train_seeds:
         for algo in args.algos:
             folder = out / algo / f"seed{seed}"
             print(f"== {args.env} {algo} seed {seed} -> {folder}", flush=True)
@@ -132,14 +136,14 @@ def main() -> None:
                 overrides = args.set if algo in ("mopac", "mbpo") else []
                 run_ours(args.env, algo, seed, args.steps, folder, overrides, args.eval_episodes)
     print(plot_runs([out], out / "learning_curve.png"))
-    print(f"\n{args.env}, {args.steps} env steps, seeds {args.seeds}, threshold "
+    print(f"\n{args.env}, {args.steps} env steps, seeds {seeds}, threshold "
           f"{args.threshold:g} (final: each run's last evaluation)")
     print(f"{'algo':>8} | {'final eval (mean +- std)':>24} | {'steps to threshold':>22} | "
           f"{'wall s':>7}")
-    curves = {(a, s): load_curve(out / a / f"seed{s}") for a in args.algos for s in args.seeds}
+    curves = {(a, s): load_curve(out / a / f"seed{s}") for a in args.algos for s in seeds[a]}
     for algo in args.algos:
         finals, reach, walls = [], [], []
-        for seed in args.seeds:
+        for seed in seeds[algo]:
             x, y = curves[algo, seed]
             _, wall = load_curve(out / algo / f"seed{seed}", "time/wall")
             finals.append(y[-1])
@@ -151,13 +155,18 @@ def main() -> None:
         print(f"{algo:>8} | {np.mean(finals):12.1f} +- {np.std(finals):9.1f} | "
               f"{reach_text:>22} | {np.mean(walls):7.0f}")
     at = args.at or [args.steps * k // 4 for k in (1, 2, 3, 4)]
-    columns = {f"{n}": {a: [returns_at(*curves[a, s], n) for s in args.seeds]
+    columns = {f"{n}": {a: [returns_at(*curves[a, s], n) for s in seeds[a]]
                         for a in args.algos} for n in at}
     if args.window:
         lo, hi = args.window
         columns[f"mean {lo}-{hi}"] = {a: [window_mean(*curves[a, s], lo, hi)
-                                          for s in args.seeds] for a in args.algos}
-    print_at_steps(columns, args.algos, args.seeds)
+                                          for s in seeds[a]] for a in args.algos}
+    print_at_steps(columns, seeds)
+
+
+def seed_folders(folder: Path) -> list[int]:
+    """The seeds N of the folder's seedN runs, ascending."""
+    return sorted(int(d.name[4:]) for d in folder.glob("seed*") if d.name[4:].isdigit())
 
 
 def returns_at(x: np.ndarray, y: np.ndarray, step: int) -> float:
@@ -175,15 +184,20 @@ def window_mean(x: np.ndarray, y: np.ndarray, lo: int, hi: int) -> float:
     return float(y[inside].mean()) if len(x) and x[-1] >= hi and inside.any() else float("nan")
 
 
-def print_at_steps(columns: dict[str, dict[str, list[float]]], algos: list[str],
-                   seeds: list[int]) -> None:
-    """Per column (an env step or a window), each algo's mean over seeds (NaN unless every
-    seed has it), then MoPAC's ratio to each other algo."""
+def print_at_steps(columns: dict[str, dict[str, list[float]]],
+                   seeds: dict[str, list[int]]) -> None:
+    """Per column (an env step or a window), each algo's value per seed and mean over seeds
+    (NaN unless every seed has it), then MoPAC's ratio of means to each other algo."""
+    algos = list(seeds)
     means = {a: [float(np.mean(col[a])) for col in columns.values()] for a in algos}
-    print(f"\neval return at equal env steps (mean of seeds {seeds})")
+    print("\neval return at equal env steps (per seed, and the mean over seeds)")
     print(f"{'algo':>16} | " + " | ".join(f"{name:>11}" for name in columns))
     for algo in algos:
-        print(f"{algo:>16} | " + " | ".join(f"{v:11.1f}" for v in means[algo]))
+        if len(seeds[algo]) > 1:
+            for i, seed in enumerate(seeds[algo]):
+                print(f"{f'{algo} seed {seed}':>16} | "
+                      + " | ".join(f"{col[algo][i]:11.1f}" for col in columns.values()))
+        print(f"{f'{algo} mean':>16} | " + " | ".join(f"{v:11.1f}" for v in means[algo]))
     if "mopac" in means:
         for algo in (a for a in algos if a != "mopac"):
             ratios = [m / o if o > 0 else float("nan")
