@@ -213,12 +213,20 @@ class ModelBasedSACAgent(_ModelBased, SACAgent):
         return {**metrics, **super()._train(new_steps, 0)}
 
     def _store_round(self, rollout: Rollout) -> None:
-        """Add a round's transitions to D_model and drop the rounds older than
-        model_retain_epochs (so D_model holds that many epochs whatever the horizon)."""
+        """Make D_model the newest `retained_rounds` rounds (model_retain_epochs epochs, whatever
+        the horizon): drop the rounds that fall out of retention first, then add this one, so
+        the add never overwrites a round that is still counted."""
+        if len(rollout) == 0:
+            raise RuntimeError("a rollout round made no model transitions: D_model would hold "
+                               "nothing for the SAC batches")
+        while len(self.round_sizes) >= self.retained_rounds:
+            self.model_buffer.drop_oldest(self.round_sizes.pop(0))
+        free = self.model_buffer.capacity - len(self.model_buffer)
+        if len(rollout) > free:
+            raise RuntimeError(f"D_model (capacity {self.model_buffer.capacity}) has room for "
+                               f"{free} transitions, the round made {len(rollout)}")
         self.model_buffer.add(*rollout.numpy())
         self.round_sizes.append(len(rollout))
-        while len(self.round_sizes) > self.retained_rounds:
-            self.model_buffer.drop_oldest(self.round_sizes.pop(0))
 
     def state_dict(self) -> dict[str, Any]:
         return {**super().state_dict(), "model": self.model.checkpoint(),

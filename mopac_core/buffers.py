@@ -87,8 +87,14 @@ class ReplayBuffer:
 
 def sample_mixed(env_buffer: ReplayBuffer, model_buffer: ReplayBuffer, batch_size: int,
                  real_ratio: float, rng: np.random.Generator) -> Batch:
-    """A batch with round(real_ratio * batch_size) transitions from D_env, the rest from D_model."""
-    n_env = batch_size if len(model_buffer) == 0 else round(real_ratio * batch_size)
+    """A batch with round(real_ratio * batch_size) transitions from D_env, the rest from D_model.
+
+    Raises RuntimeError when the batch needs model transitions and D_model is empty: serving a
+    real-only batch instead would silently turn MoPAC or MBPO into SAC."""
+    n_env = round(real_ratio * batch_size)
+    if n_env < batch_size and len(model_buffer) == 0:
+        raise RuntimeError(f"D_model is empty but real_ratio {real_ratio} needs "
+                           f"{batch_size - n_env} model transitions per batch")
     env = env_buffer.sample(n_env, rng)
     if n_env == batch_size:
         return env

@@ -5,8 +5,9 @@ import pytest
 import torch
 
 from mopac_core.agents import make_agent
-from mopac_core.config import ALGOS, rollout_horizon
+from mopac_core.config import ALGOS, preset, rollout_horizon
 from mopac_core.envs import make_env
+from mopac_core.model_rollout import Rollout
 from mopac_core.termination import termination_fn
 from tests.mopac_core.tiny import tiny_config
 
@@ -85,3 +86,39 @@ def test_model_buffer_keeps_the_rounds_of_the_last_retained_epochs():
     resumed.load_state_dict(agent.state_dict())
     assert resumed.round_sizes == agent.round_sizes
     np.testing.assert_array_equal(resumed.model_buffer.all().obs[-len(newest):], newest)
+
+
+def _round(n: int, tag: int) -> Rollout:
+    """n model transitions of 4-d states whose reward is `tag` (which round they came from)."""
+    return Rollout(torch.zeros(n, 4), torch.zeros(n, 1), torch.full((n,), float(tag)),
+                   torch.zeros(n, 4), torch.zeros(n))
+
+
+@pytest.mark.parametrize("retain", [1, 2])
+@pytest.mark.parametrize(("env_id", "algo"), [("OpenHandValve-v0", "mopac"),
+                                              ("OpenHandValve-v0", "mbpo"),
+                                              ("Hopper-v5", "mopac"), ("Hopper-v5", "mbpo")])
+def test_model_buffer_holds_exactly_the_newest_rounds(env_id, algo, retain):
+    """Over every horizon of the preset's schedule, rounds that fill the buffer to capacity and
+    wrap around, and rounds cut short by terminations: D_model is always the newest
+    `retained_rounds` rounds, each whole (the old code subtracted overwritten rounds twice)."""
+    n = 40  # start states per round; the preset's horizons and rounds per epoch
+    cfg = preset(env_id, algo, rollout_start_states=n, model_retain_epochs=retain)
+    agent = make_agent(4, 1, cfg, termination_fn(env_id), seed=0)
+    low, high = sorted(cfg.rollout_horizon[2:])
+    horizons = [*range(low, high + 1), high, high, max(1, high - 1)]
+    sizes = [n * h - (3 if i % 3 == 2 else 0) for i, h in enumerate(horizons * 3)]
+    for tag, size in enumerate(sizes):
+        agent._store_round(_round(size, tag))
+        kept = sizes[max(0, tag + 1 - agent.retained_rounds):tag + 1]
+        assert agent.round_sizes == kept
+        rewards = agent.model_buffer.all().rew.numpy()
+        expected = np.concatenate([np.full(k, t) for t, k in zip(
+            range(tag + 1 - len(kept), tag + 1), kept, strict=True)])
+        np.testing.assert_array_equal(rewards, expected)
+
+
+def test_an_empty_rollout_round_is_an_error():
+    agent = make_agent(4, 1, tiny_config(ENV, "mopac"), termination_fn(ENV), seed=0)
+    with pytest.raises(RuntimeError, match="no model transitions"):
+        agent._store_round(_round(0, 0))

@@ -1,6 +1,7 @@
 """Replay buffers: ring overwrite, uniform sampling, D_env/D_model mixing, state round trip."""
 
 import numpy as np
+import pytest
 
 from mopac_core.buffers import ReplayBuffer, sample_mixed
 
@@ -27,8 +28,15 @@ def test_mixed_batches_take_real_ratio_from_the_env_buffer():
               np.zeros(50))
     batch = sample_mixed(env, model, 200, 0.8, np.random.default_rng(0))
     assert len(batch.rew) == 200 and int((batch.rew >= 0).sum()) == 160
-    empty = ReplayBuffer(2, 1, 10)  # no model data yet: the whole batch is real
-    assert int((sample_mixed(env, empty, 64, 0.05, np.random.default_rng(0)).rew >= 0).sum()) == 64
+
+
+def test_mixed_batches_refuse_an_empty_model_buffer():
+    """No silent fallback to real-only batches (that would make MoPAC and MBPO into SAC)."""
+    env, empty = ReplayBuffer(2, 1, 100), ReplayBuffer(2, 1, 10)
+    _fill(env, 0, 50)
+    with pytest.raises(RuntimeError, match="D_model is empty"):
+        sample_mixed(env, empty, 64, 0.05, np.random.default_rng(0))
+    assert len(sample_mixed(env, empty, 64, 1.0, np.random.default_rng(0)).rew) == 64
 
 
 def test_state_dict_round_trip():
