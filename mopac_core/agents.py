@@ -165,13 +165,27 @@ class _ModelBased:
     def _init_model(self, termination: TerminationFn) -> None:
         self.model = ProbabilisticEnsemble(self.obs_dim, self.act_dim, self.cfg.model)
         self.model_env = ModelEnv(self.model, termination)
+        self.fitted_steps = 0  # env steps observed at the last model fit
 
     def _fit_model(self) -> dict[str, float]:
+        """Refit on all of D_env. Before the fit, `model/new_data_mse` scores the model on the
+        transitions observed since the previous fit: data no fit has trained on."""
         if self.epoch > self.cfg.model_train_until_epoch:
             return {}
-        data = self.env_buffer.all()
-        return self.model.fit(data.obs.numpy(), data.act.numpy(), data.rew.numpy(),
-                              data.next_obs.numpy(), self.rng)
+        data = [x.numpy() for x in self.env_buffer.all()[:4]]
+        metrics = {}
+        new = min(self.env_steps - self.fitted_steps, len(self.env_buffer))
+        if self.fitted_steps and new:
+            metrics["model/new_data_mse"] = self.model.prediction_mse(*(x[-new:] for x in data))
+        self.fitted_steps = self.env_steps
+        return {**metrics, **self.model.fit(*data, self.rng)}
+
+    def _model_checkpoint(self) -> dict[str, Any]:
+        return {**self.model.checkpoint(), "fitted_steps": self.fitted_steps}
+
+    def _load_model_checkpoint(self, state: dict[str, Any]) -> None:
+        self.model.load_checkpoint(state)
+        self.fitted_steps = state["fitted_steps"]
 
 
 class ModelBasedSACAgent(_ModelBased, SACAgent):
@@ -229,13 +243,13 @@ class ModelBasedSACAgent(_ModelBased, SACAgent):
         self.round_sizes.append(len(rollout))
 
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "model": self.model.checkpoint(),
+        return {**super().state_dict(), "model": self._model_checkpoint(),
                 "model_buffer": self.model_buffer.state_dict(),
                 "round_sizes": list(self.round_sizes)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
-        self.model.load_checkpoint(state["model"])
+        self._load_model_checkpoint(state["model"])
         self.model_buffer.load_state_dict(state["model_buffer"])
         # checkpoints from before round bookkeeping: what D_model holds counts as one round
         self.round_sizes = list(state.get("round_sizes", [len(self.model_buffer)]))
@@ -280,12 +294,12 @@ class MBRLAgent(_ModelBased, Agent):
         return self._fit_model() if model_rounds else {}
 
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "model": self.model.checkpoint(),
+        return {**super().state_dict(), "model": self._model_checkpoint(),
                 "plan": self.planner.plan.clone()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
-        self.model.load_checkpoint(state["model"])
+        self._load_model_checkpoint(state["model"])
         self.planner.plan = state["plan"]
 
 

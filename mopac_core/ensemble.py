@@ -1,10 +1,12 @@
 """Probabilistic ensemble dynamics model f_rho(s, a) -> N(mean, var) over [reward, s' - s].
 
 E members, each a swish MLP with a Gaussian head, stored as stacked weights and evaluated in one
-batched product. Inputs are standardised; log-variance is kept between learned bounds; members
-are trained on their own shuffles of D_env with early stopping on a holdout set, and the
-`elites` with the lowest holdout MSE are the ones rollouts sample from. In rollouts every sample
-is propagated by exactly one member (`step`), never by all of them.
+batched product. Inputs are standardised; log-variance is kept between learned bounds. As in
+MBPO, every fit splits a fresh holdout set off D_env, trains each member on its own bootstrap
+resample of the rest, and early-stops on the holdout with the best score reset at the start of
+the fit (so a refit always moves to the newest data); the `elites` with the lowest holdout MSE
+are the ones rollouts sample from. In rollouts every sample is propagated by exactly one member
+(`step`), never by all of them.
 """
 
 from __future__ import annotations
@@ -159,8 +161,8 @@ class ProbabilisticEnsemble(nn.Module):
             rng: np.random.Generator) -> dict[str, float]:
         """Train on transitions until the holdout stops improving; choose the elites.
 
-        Returns metrics: `model/holdout_mse` (mean over elites), `model/train_loss`,
-        `model/epochs`.
+        Returns metrics: `model/holdout_mse` (mean over elites on this fit's holdout, which this
+        fit never trained on), `model/train_loss`, `model/epochs`.
         """
         cfg = self.cfg
         x = torch.as_tensor(np.concatenate([obs, act], -1), dtype=torch.float32)
@@ -175,13 +177,15 @@ class ProbabilisticEnsemble(nn.Module):
         self.in_mean.copy_(x_train.mean(0))
         self.in_std.copy_(torch.where(std < 1e-12, torch.ones_like(std), std))
 
-        best = self.holdout_mse(x_hold, y_hold)
+        best = torch.full((cfg.members,), float("inf"))  # reset: the first epoch always counts
         best_state = {k: v.clone() for k, v in self.state_dict().items()}
         stale, epoch, train_loss = 0, 0, float("nan")
         n = len(x_train)
+        bootstrap = torch.as_tensor(rng.integers(0, n, (cfg.members, n)))
         while stale < cfg.patience and epoch < cfg.max_epochs:
             epoch += 1
-            idx = torch.as_tensor(np.argsort(rng.random((cfg.members, n)), axis=1))
+            order = torch.as_tensor(np.argsort(rng.random((cfg.members, n)), axis=1))
+            idx = torch.gather(bootstrap, 1, order)  # each member's resample, shuffled
             for start in range(0, n, cfg.batch_size):
                 b = idx[:, start:start + cfg.batch_size]
                 loss = self.loss(x_train[b], y_train[b])
@@ -190,7 +194,7 @@ class ProbabilisticEnsemble(nn.Module):
                 self.optimizer.step()
                 train_loss = loss.item() / cfg.members
             mse = self.holdout_mse(x_hold, y_hold)
-            improved = (best - mse) / best.clamp_min(1e-12) > cfg.min_improvement
+            improved = mse < best * (1.0 - cfg.min_improvement)
             if improved.any():
                 best = torch.where(improved, mse, best)
                 self._keep_members(best_state, improved)
@@ -200,6 +204,15 @@ class ProbabilisticEnsemble(nn.Module):
         self._restore_members(best_state)
         return {"model/holdout_mse": self.select_elites(x_hold, y_hold),
                 "model/train_loss": train_loss, "model/epochs": float(epoch)}
+
+    def prediction_mse(self, obs: np.ndarray, act: np.ndarray, rew: np.ndarray,
+                       next_obs: np.ndarray) -> float:
+        """Mean over the elites of the MSE of their mean prediction of [reward, s' - s] on
+        these transitions [N, ...] (e.g. the ones collected since the last fit)."""
+        x = torch.as_tensor(np.concatenate([obs, act], -1), dtype=torch.float32)
+        y = torch.as_tensor(np.concatenate([rew[:, None], next_obs - obs], -1),
+                            dtype=torch.float32)
+        return self.holdout_mse(x, y)[self.elites].mean().item()
 
     def holdout_size(self, n: int) -> int:
         """Transitions held out of n: min(holdout_ratio * n, max_holdout)."""

@@ -102,3 +102,49 @@ def test_inference_in_row_chunks_equals_one_pass():
     torch.testing.assert_close(chunked_mean, mean.detach())
     torch.testing.assert_close(chunked_logvar, logvar.detach())
     torch.testing.assert_close(sub_mean, mean.detach()[members])
+
+
+def _shifted(n: int, rng: np.random.Generator):
+    """The same system in a region the first fit never saw (s_0 in [2, 3]), with its reward
+    flipped: a warm-started model predicts it badly."""
+    obs, act, rew, next_obs = _system(n, rng)
+    obs[:, 0] += 2.5
+    next_obs[:, 0] += 2.5
+    return obs, act, -rew, next_obs
+
+
+def test_a_refit_always_trains_every_member_on_the_newest_data():
+    """MBPO's refit: the best holdout score is reset at the start of every fit, so a warm model
+    whose (mostly old) holdout would not improve by 1 % is still moved to the new data; the old
+    rule kept all members unchanged here."""
+    rng = np.random.default_rng(0)
+    torch.manual_seed(0)
+    old = _system(1500, rng)
+    model = ProbabilisticEnsemble(2, 1, _small(max_epochs=100))
+    model.fit(*old, rng)
+    new = _shifted(75, rng)  # 5 % new data
+    before = [layer.weight.detach().clone() for layer in model.layers]
+    error_before = model.prediction_mse(*new)
+    data = [np.concatenate([a, b]) for a, b in zip(old, new, strict=True)]
+    model.fit(*data, rng)
+    changed = [(layer.weight.detach() - w).flatten(1).abs().amax(1) > 0
+               for layer, w in zip(model.layers, before, strict=True)]
+    assert torch.stack(changed).all(0).all(), "a member kept its old weights"
+    assert model.prediction_mse(*new) < 0.5 * error_before
+
+
+def test_members_train_on_their_own_bootstrap_resamples():
+    """Each member sees its own resample (with repeats) of the training split. Two members with
+    the same initial weights, trained with one full batch per epoch, would stay identical on
+    shuffles of the same data; on bootstrap resamples they differ."""
+    rng = np.random.default_rng(0)
+    torch.manual_seed(0)
+    model = ProbabilisticEnsemble(2, 1, _small(members=2, elites=1, max_epochs=3, patience=100,
+                                               batch_size=1000))
+    with torch.no_grad():  # the same initial weights for both members
+        for layer in model.layers:
+            layer.weight[1] = layer.weight[0]
+            layer.bias[1] = layer.bias[0]
+    model.fit(*_system(500, rng), rng)
+    w = model.layers[0].weight.detach()
+    assert not torch.allclose(w[0], w[1])
