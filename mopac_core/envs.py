@@ -13,11 +13,17 @@ import numpy as np
 _EXTRA_ENV_MODULES = {"OpenHand": "mopac_ros.envs"}
 
 
-def make_env(env_id: str) -> gym.Env:
-    """gym.make(env_id) with Box actions rescaled to [-1, 1] (agents always act in [-1, 1])."""
+def import_env_module(env_id: str) -> None:
+    """Import the module that registers `env_id` (and its termination function), if it is one
+    of this project's other packages' envs."""
     for prefix, module in _EXTRA_ENV_MODULES.items():
         if env_id.startswith(prefix):
             importlib.import_module(module)
+
+
+def make_env(env_id: str) -> gym.Env:
+    """gym.make(env_id) with Box actions rescaled to [-1, 1] (agents always act in [-1, 1])."""
+    import_env_module(env_id)
     env = gym.make(env_id)
     space = env.action_space
     if not isinstance(space, gym.spaces.Box):

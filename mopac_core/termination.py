@@ -1,7 +1,9 @@
 """Known termination functions of the Gymnasium v5 MuJoCo tasks, on batches of model states.
 
 Each maps next_obs [B, o] to a bool tensor [B]; the model has no termination head, so rollouts
-use these. A task without an entry never terminates (HalfCheetah, Swimmer, Reacher, ...).
+use these. A task without an entry never terminates (HalfCheetah, Swimmer, Reacher, ...). Other
+packages add their tasks' functions with `register` (the simulated hand's gaiting task does, when
+its envs are imported).
 """
 
 from __future__ import annotations
@@ -56,6 +58,14 @@ TERMINATIONS: dict[str, TerminationFn] = {
 }
 
 
+def register(name: str, fn: TerminationFn) -> None:
+    """Make `fn` the termination function of the Gymnasium ids named `name-v*`."""
+    TERMINATIONS[name] = fn
+
+
 def termination_fn(env_id: str) -> TerminationFn:
     """The termination function of a Gymnasium id such as `Hopper-v5` (never, if unknown)."""
+    from mopac_core.envs import import_env_module
+
+    import_env_module(env_id)
     return TERMINATIONS.get(env_id.split(":")[-1].split("-")[0], _never)

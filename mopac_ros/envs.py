@@ -13,6 +13,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from mopac_core import termination
 from mopac_ros.hand_model.model import Randomization
 from mopac_ros.hand_sim import HandSim
 from mopac_ros.tasks import ActionMap, SensorReading, make_task
@@ -112,12 +113,15 @@ class OpenHandEnv(gym.Env):
 
 
 def register_envs() -> None:
-    """Register the three env ids with Gymnasium (idempotent)."""
+    """Register the three env ids with Gymnasium (idempotent), and the gaiting task's drop rule
+    as the termination function of model rollouts (valve and knob never terminate)."""
     for env_id, scene in (("OpenHandValve-v0", "valve"), ("OpenHandKnob-v0", "knob"),
                           ("OpenHandGaiting-v0", "gaiting")):
         if env_id not in gym.registry:
             gym.register(env_id, entry_point=OpenHandEnv, kwargs={"scene": scene},
                          max_episode_steps=EPISODE_STEPS)
+    gaiting = make_task("gaiting")
+    termination.register("OpenHandGaiting", gaiting.dropped)
 
 
 register_envs()

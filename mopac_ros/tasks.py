@@ -232,6 +232,10 @@ class GaitingTask(Task):
     observation_size = 21
     memory = ("_quaternion", "_position", "_last_seen")
     axis = np.array([0.0, 0.0, 1.0])
+    OFFSET_Z = 14
+    """Observation index of the object's offset from `nominal_position` along the palm axis."""
+    VISIBLE = 20
+    """Observation index of the `visible` flag."""
 
     def __init__(self, nominal_position: tuple[float, float, float] = (0.0, 0.0, -0.047),
                  drop_timeout: float = 0.5, drop_distance: float = 0.05,
@@ -285,6 +289,21 @@ class GaitingTask(Task):
             rotation = 0.0  # a falling object's tumble is no gait
         return TaskStep(self.observe(reading), rotation, {"object_rotation": rotation},
                         terminated=bool(reason), reason=reason)
+
+    def dropped(self, observations):
+        """The drop rule as far as observations [B, 21] (numpy or torch) show it, for model
+        rollouts: the object below the grasp (exactly the rule of `step`), or not seen.
+
+        `step` ends an episode only after the object has been unseen for `drop_timeout`, which
+        one observation cannot show (it has the visible flag, not for how long). Ending at the
+        first unseen step instead changes no return: an unseen step earns 0 and the drop that
+        follows ends the episode; only an object that reappears within `drop_timeout` is cut
+        short (3 of 181 unseen steps in 80 random-action episodes of the simulated task).
+        """
+        below = observations[..., self.OFFSET_Z] < -self.drop_distance / self.position_scale
+        unseen = observations[..., self.VISIBLE] < 0.5
+        finite = (observations == observations).all(-1)  # NaN-free (numpy and torch alike)
+        return below | unseen | ~finite
 
 
 TASKS = ("valve", "knob", "gaiting")

@@ -30,3 +30,43 @@ def test_termination_matches_the_environment(env_id):
 def test_tasks_without_termination_never_terminate():
     fn = termination_fn("HalfCheetah-v5")
     assert not fn(torch.randn(100, 17) * 1e3).any()
+
+
+def test_gaiting_model_rollouts_end_where_the_object_drops():
+    """The gaiting task's drop rule read from observations: every real drop step is flagged,
+    the flagged run that ends in it is no longer than drop_timeout (the unseen steps before a
+    timeout drop), and ending real episodes at their first flagged step loses almost no reward
+    (only an object that reappears earns after it)."""
+    from mopac_core.envs import make_env
+    from mopac_ros.envs import CONTROL_DT
+
+    fn = termination_fn("OpenHandGaiting-v0")
+    env = make_env("OpenHandGaiting-v0")
+    timeout_steps = int(np.ceil(env.unwrapped.task.drop_timeout / CONTROL_DT))
+    rng = np.random.default_rng(0)
+    drops = below = 0
+    earned = lost = 0.0
+    for episode in range(30):
+        env.reset(seed=episode)
+        observations, rewards, reason = [], [], ""
+        for _ in range(50):
+            obs, reward, terminated, _, info = env.step(rng.uniform(-1, 1, 4))
+            observations.append(obs)
+            rewards.append(reward)
+            if terminated:
+                reason = info["end_reason"]
+                break
+        flagged = fn(torch.tensor(np.array(observations))).numpy()
+        earned += float(np.abs(rewards).sum())
+        if flagged.any():
+            lost += float(np.abs(rewards[int(np.argmax(flagged)) + 1:]).sum())
+        if reason:
+            drops += 1
+            below += reason == "drop: object below the grasp"
+            assert flagged[-1], reason
+            seen = np.flatnonzero(~flagged)
+            trailing_run = len(flagged) - 1 - (seen[-1] if len(seen) else -1)
+            assert trailing_run <= timeout_steps + 1, (reason, flagged)
+    assert drops >= 10 and below >= 1
+    assert lost < 0.05 * earned, (lost, earned)
+    assert not fn(torch.tensor([[0.0] * 14 + [-0.5] + [0.0] * 5 + [1.0]])).any()  # held, seen
