@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from mopac_core.buffers import ReplayBuffer, sample_mixed
-from mopac_core.config import AgentConfig, rollout_horizon, to_dict
+from mopac_core.config import AgentConfig, rollout_horizon, schedule_value, to_dict
 from mopac_core.ensemble import ProbabilisticEnsemble
 from mopac_core.model_rollout import ModelEnv, Rollout, policy_rollout
 from mopac_core.mppi import MPPIPlanner
@@ -49,6 +49,12 @@ class Agent(ABC):
     @property
     def epoch(self) -> int:
         return self.env_steps // self.cfg.epoch_length
+
+    @property
+    def training_epoch(self) -> int:
+        """Epochs completed since the random warm-up: what the schedules count (as MBPO and the
+        MoPAC release do, whose epoch 0 starts after the initial exploration)."""
+        return max(0, self.env_steps - self.cfg.random_steps) // self.cfg.epoch_length
 
     @property
     def warming_up(self) -> bool:
@@ -170,7 +176,7 @@ class _ModelBased:
     def _fit_model(self) -> dict[str, float]:
         """Refit on all of D_env. Before the fit, `model/new_data_mse` scores the model on the
         transitions observed since the previous fit: data no fit has trained on."""
-        if self.epoch > self.cfg.model_train_until_epoch:
+        if self.training_epoch > self.cfg.model_train_until_epoch:
             return {}
         data = [x.numpy() for x in self.env_buffer.all()[:4]]
         metrics = {}
@@ -193,6 +199,9 @@ class ModelBasedSACAgent(_ModelBased, SACAgent):
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: AgentConfig, termination: TerminationFn,
                  seed: int = 0):
+        if (cfg.real_ratio is None) == (cfg.real_ratio_schedule is None):
+            raise ValueError("set exactly one of real_ratio and real_ratio_schedule (the other "
+                             f"None): got {cfg.real_ratio} and {cfg.real_ratio_schedule}")
         super().__init__(obs_dim, act_dim, cfg, seed)
         self._init_model(termination)
         max_h = max(cfg.rollout_horizon[2:])
@@ -204,11 +213,18 @@ class ModelBasedSACAgent(_ModelBased, SACAgent):
 
     @property
     def horizon(self) -> int:
-        return rollout_horizon(self.cfg.rollout_horizon, self.epoch)
+        return rollout_horizon(self.cfg.rollout_horizon, self.training_epoch)
+
+    @property
+    def real_ratio(self) -> float:
+        """Share of each SAC batch from D_env now (constant, or its schedule's value)."""
+        if self.cfg.real_ratio_schedule is None:
+            return self.cfg.real_ratio
+        return schedule_value(self.cfg.real_ratio_schedule, self.training_epoch)
 
     def _batch(self):
         return sample_mixed(self.env_buffer, self.model_buffer, self.cfg.sac.batch_size,
-                            self.cfg.real_ratio, self.rng)
+                            self.real_ratio, self.rng)
 
     @abstractmethod
     def _rollout(self, start_obs: torch.Tensor) -> tuple[Rollout, dict[str, float]]:
@@ -223,7 +239,8 @@ class ModelBasedSACAgent(_ModelBased, SACAgent):
             rollout, stats = self._rollout(start)
             self._store_round(rollout)
             metrics.update(stats, **{"rollout/transitions": float(len(rollout)),
-                                     "rollout/horizon": float(self.horizon)})
+                                     "rollout/horizon": float(self.horizon),
+                                     "train/real_ratio": self.real_ratio})
         return {**metrics, **super()._train(new_steps, 0)}
 
     def _store_round(self, rollout: Rollout) -> None:
@@ -284,11 +301,11 @@ class MBRLAgent(_ModelBased, Agent):
         self.planner.reset()
 
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
-        return self.planner.act(obs, rollout_horizon(self.cfg.rollout_horizon, self.epoch))
+        return self.planner.act(obs, rollout_horizon(self.cfg.rollout_horizon, self.training_epoch))
 
     def actor_state(self) -> dict[str, Any]:
         return {"model": copy.deepcopy(self.model.state_dict()),
-                "horizon": rollout_horizon(self.cfg.rollout_horizon, self.epoch)}
+                "horizon": rollout_horizon(self.cfg.rollout_horizon, self.training_epoch)}
 
     def _train(self, new_steps: int, model_rounds: int) -> dict[str, float]:
         return self._fit_model() if model_rounds else {}

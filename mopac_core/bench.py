@@ -4,7 +4,10 @@
         --steps 2500 --out runs/study [--set key=value ...] [--jobs 1]
     python -m mopac_core bench random --tasks gaiting --episodes 20
 
-One run folder per (task, algo, seed) at OUT/TASK/ALGO/seedS, trained by the ordinary Trainer:
+Arms beside the plain algorithms change one setting of one algorithm, for ablations with
+everything else equal: `--arm mpr_off=mopac,mpr.enabled=False --arm mbpo_r08=mbpo,real_ratio=0.8`.
+
+One run folder per (task, arm, seed) at OUT/TASK/ARM/seedS, trained by the ordinary Trainer:
 a finished run is skipped, a partial one continues from its checkpoint (Trainer.resume), so an
 interrupted study is continued by running the same command again. After the runs, OUT holds
 summary.csv, summary.md and one learning-curve PNG per task (TASK.png).
@@ -61,7 +64,8 @@ _T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
 
 SUMMARY_COLUMNS = ("task", "algo", "seeds", "partial", "env_steps", "threshold", "reached",
                    "steps_to_threshold", "steps_to_threshold_per_seed", "final_return",
-                   "final_ci95_low", "final_ci95_high", "wall_s_per_run", "wall_s_total")
+                   "final_ci95_low", "final_ci95_high", "final_per_seed", "wall_s_per_run",
+                   "wall_s_total")
 
 
 def task_spec(name: str, thresholds: dict[str, float] | None = None) -> Task:
@@ -77,6 +81,20 @@ def task_spec(name: str, thresholds: dict[str, float] | None = None) -> Task:
                 else "")
 
 
+def diff_ci95(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
+    """(mean(a) - mean(b), half width of its 95 % Welch interval); nan width below 2 each."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    diff = float(a.mean() - b.mean())
+    if len(a) < 2 or len(b) < 2:
+        return diff, math.nan
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    if va + vb == 0:
+        return diff, 0.0
+    dof = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    t = _T95[min(max(round(dof), 1), len(_T95)) - 1] if dof <= len(_T95) else 1.96
+    return diff, float(t * math.sqrt(va + vb))
+
+
 def ci95(values: Sequence[float]) -> tuple[float, float]:
     """(mean, half width of the 95 % Student-t interval of the mean); half width nan for n < 2."""
     x = np.asarray(values, float)
@@ -88,6 +106,25 @@ def ci95(values: Sequence[float]) -> tuple[float, float]:
 
 # -- running -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
+class Arm:
+    """One line of a study: an algorithm and the settings that differ from its preset."""
+
+    name: str
+    algo: str
+    overrides: tuple[str, ...] = ()
+
+
+def parse_arm(text: str) -> Arm:
+    """`NAME=ALGO[,key=value...]` (e.g. `mpr_off=mopac,mpr.enabled=False`) -> Arm."""
+    name, _, rest = text.partition("=")
+    algo, *overrides = rest.split(",")
+    if not name or algo not in ALGOS or any("=" not in o for o in overrides):
+        raise ValueError(f"--arm {text!r}: expected NAME=ALGO[,key=value...] with ALGO one of "
+                         f"{', '.join(ALGOS)}")
+    return Arm(name, algo, tuple(overrides))
+
+
+@dataclass(frozen=True)
 class RunSpec:
     task: str
     env: str
@@ -97,12 +134,21 @@ class RunSpec:
     folder: str
     overrides: tuple[str, ...] = ()
     eval_episodes: int = 5
+    arm: str = ""
+    """the arm's name (the algo's when empty)"""
+    arm_overrides: tuple[str, ...] = ()
+    """the arm's own settings, applied after the study's"""
+
+    @property
+    def line(self) -> str:
+        """What the run is a seed of in summaries and plots: its arm."""
+        return self.arm or self.algo
 
 
 def agent_config(spec: RunSpec) -> AgentConfig:
     """The preset of (env, algo) with the study's overrides: first the `key=value` ones (every
-    algorithm), then the `ALGO:key=value` ones of this algorithm. A setting that does not exist
-    is an error (KeyError)."""
+    algorithm), then the `ALGO:key=value` ones of this algorithm, then the arm's. A setting that
+    does not exist is an error (KeyError)."""
     cfg = preset(spec.env, spec.algo)
     mine = []
     for assignment in spec.overrides:
@@ -114,22 +160,29 @@ def agent_config(spec: RunSpec) -> AgentConfig:
             raise ValueError(f"--set {algo}:...: unknown algo {algo!r}")
         if algo == spec.algo:
             mine.append(assignment)
-    for assignment in mine:
+    for assignment in (*mine, *spec.arm_overrides):
         apply_override(cfg, assignment)
     return cfg
 
 
 def plan(tasks: Sequence[str], algos: Sequence[str], seeds: Sequence[int], steps: int,
          out: str | Path, overrides: Sequence[str] = (), eval_episodes: int = 5,
-         thresholds: dict[str, float] | None = None) -> list[RunSpec]:
-    """The study's runs, ordered task by task, then seed by seed, then algorithm: a study cut
-    off early has the same seeds for every algorithm of its first tasks."""
+         thresholds: dict[str, float] | None = None, arms: Sequence[Arm] = ()
+         ) -> list[RunSpec]:
+    """The study's runs, ordered task by task, then seed by seed, then algorithm (the plain
+    algorithms, then the arms): a study cut off early has the same seeds for every line of its
+    first tasks."""
     for algo in algos:
         if algo not in ALGOS:
             raise ValueError(f"unknown algo {algo!r}; choose from {', '.join(ALGOS)}")
-    return [RunSpec(task, task_spec(task, thresholds).env, algo, seed, steps,
-                    str(Path(out) / task / algo / f"seed{seed}"), tuple(overrides), eval_episodes)
-            for task in tasks for seed in seeds for algo in algos]
+    lines = [Arm(algo, algo) for algo in algos] + list(arms)
+    names = [arm.name for arm in lines]
+    if len(set(names)) < len(names):
+        raise ValueError(f"two lines of the study share a name: {names}")
+    return [RunSpec(task, task_spec(task, thresholds).env, arm.algo, seed, steps,
+                    str(Path(out) / task / arm.name / f"seed{seed}"), tuple(overrides),
+                    eval_episodes, "" if arm.name == arm.algo else arm.name, arm.overrides)
+            for task in tasks for seed in seeds for arm in lines]
 
 
 def run_status(spec: RunSpec) -> tuple[str, int]:
@@ -215,12 +268,12 @@ def steps_to_threshold(steps: np.ndarray, returns: np.ndarray, threshold: float)
 
 def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = None
               ) -> list[dict[str, object]]:
-    """One row per (task, algo) over its `results_of` runs (`partial` counts the others that
+    """One row per (task, line) over its `results_of` runs (`partial` counts the others that
     have logged an epoch)."""
     rows = []
     groups: dict[tuple[str, str], list[RunSpec]] = {}
     for spec in specs:
-        groups.setdefault((spec.task, spec.algo), []).append(spec)
+        groups.setdefault((spec.task, spec.line), []).append(spec)
     for (task, algo), members in groups.items():
         threshold = task_spec(task, thresholds).threshold
         logged = results_of(members)
@@ -244,6 +297,7 @@ def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = No
             "final_return": round(final, 3),
             "final_ci95_low": round(final - half, 3) if not math.isnan(half) else "",
             "final_ci95_high": round(final + half, 3) if not math.isnan(half) else "",
+            "final_per_seed": " ".join(f"{y[-1]:.3f}" for _, y in curves),
             "wall_s_per_run": round(float(np.mean(walls))), "wall_s_total": round(sum(walls)),
         })
     return rows
@@ -288,9 +342,13 @@ def _target_lines(rows: Sequence[dict[str, object]]) -> list[str]:
                 ratio = f"{mopac['steps_to_threshold'] / r['steps_to_threshold']:.2f}x"
             else:
                 ratio = "n/a (not reached by every algorithm)"
+            diff, half = diff_ci95(*(np.array(str(x["final_per_seed"]).split(), float)
+                                     for x in (mopac, r)))
+            interval = f" [{diff - half:.3f}, {diff + half:.3f}]" if not math.isnan(half) else ""
             lines.append(f"- {task}: MoPAC steps to threshold / {algo}'s = {ratio} "
                          f"(reached {mopac['reached']} vs {r['reached']}); final return "
-                         f"{mopac['final_return']} vs {r['final_return']}")
+                         f"{mopac['final_return']} vs {r['final_return']}, difference "
+                         f"{diff:.3f}{interval} (95 % Welch interval)")
     return lines
 
 
@@ -306,9 +364,9 @@ def plot_task(specs: Sequence[RunSpec], task: str, out: str | Path,
 
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     drawn = False
-    for algo in dict.fromkeys(s.algo for s in specs if s.task == task):
+    for algo in dict.fromkeys(s.line for s in specs if s.task == task):
         curves = [load_curve(Path(s.folder)) for s in
-                  results_of([s for s in specs if s.task == task and s.algo == algo])]
+                  results_of([s for s in specs if s.task == task and s.line == algo])]
         if not curves:
             continue
         xs = np.unique(np.concatenate([x for x, _ in curves]))
@@ -381,7 +439,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     tasks = sub.add_parser("tasks", help="run (or continue) a study, then summarise and plot")
     tasks.add_argument("--tasks", default="valve,knob,gaiting",
                        help=f"comma list of {', '.join(TASKS)} or Gymnasium ids")
-    tasks.add_argument("--algos", default=",".join(ALGOS))
+    tasks.add_argument("--algos", default=",".join(ALGOS),
+                       help="comma list of plain algorithms (may be empty with --arm)")
+    tasks.add_argument("--arm", action="append", default=[], metavar="NAME=ALGO[,KEY=VALUE...]",
+                       help="a further line: ALGO with settings changed (an ablation)")
     tasks.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1")
     tasks.add_argument("--steps", type=int, default=2500, help="env steps per run")
     tasks.add_argument("--out", default="runs/study")
@@ -409,8 +470,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     thresholds = _thresholds(args.threshold)
     try:
-        specs = plan(args.tasks.split(","), args.algos.split(","), range(args.seeds), args.steps,
-                     args.out, args.set, args.eval_episodes, thresholds)
+        specs = plan(args.tasks.split(","), [a for a in args.algos.split(",") if a],
+                     range(args.seeds), args.steps, args.out, args.set, args.eval_episodes,
+                     thresholds, [parse_arm(a) for a in args.arm])
         for spec in specs:
             agent_config(spec)
         if not args.summary_only:

@@ -32,46 +32,67 @@ class AgentConfig:
     """env steps with uniformly random actions before any training"""
     updates_per_step: int = 20
     """G, SAC gradient steps per env step"""
-    real_ratio: float = 0.8
-    """share of each SAC batch drawn from D_env (the rest from D_model)"""
+    real_ratio: float | None = 0.8
+    """share of each SAC batch drawn from D_env (the rest from D_model); None when
+    real_ratio_schedule sets it"""
+    real_ratio_schedule: tuple[float, float, float, float] | None = None
+    """(epoch_a, epoch_b, r_a, r_b): the share annealed like `rollout_horizon` instead (MoPAC's
+    HalfCheetah: 0.2 -> 0.8 over epochs 0-70); exactly one of the two is set"""
     model_train_freq: int = 250
     """env steps between model fits; one round of rollouts follows each fit"""
     rollout_start_states: int = 10_000
     """start states sampled from D_env per rollout round"""
     rollout_horizon: tuple[int, int, int, int] = (1, 1, 5, 5)
-    """(epoch_a, epoch_b, H_a, H_b): horizon H_a until epoch_a, linear to H_b at epoch_b"""
+    """(epoch_a, epoch_b, H_a, H_b): horizon H_a until epoch_a, linear to H_b at epoch_b
+    (rounded down, as MBPO does); epochs count from the end of the random warm-up"""
     model_retain_epochs: int = 1
     """D_model keeps the rollouts of this many epochs"""
     model_train_until_epoch: int = 1_000_000
-    """stop refitting the model after this epoch (70 in the original release)"""
+    """stop refitting the model after this epoch (counted like the schedules)"""
     epoch_length: int = 1000
     """env steps per epoch (horizon schedules count epochs)"""
     env_buffer_size: int = 1_000_000
     """capacity of D_env"""
 
 
+def schedule_value(schedule: tuple[float, float, float, float], epoch: int) -> float:
+    """Value of the linear schedule (epoch_a, epoch_b, y_a, y_b) at `epoch`: y_a until epoch_a,
+    linear to y_b at epoch_b, y_b after (MBPO's `rollout_schedule`)."""
+    ea, eb, ya, yb = schedule
+    if epoch <= ea:
+        return ya
+    return ya + min(1.0, (epoch - ea) / max(eb - ea, 1e-9)) * (yb - ya)
+
+
 def rollout_horizon(schedule: tuple[int, int, int, int], epoch: int) -> int:
-    """Horizon of the linear schedule (epoch_a, epoch_b, H_a, H_b) at `epoch`."""
-    ea, eb, ha, hb = schedule
-    if epoch <= ea or eb <= ea:
-        return ha if epoch <= ea else hb
-    frac = min(1.0, (epoch - ea) / (eb - ea))
-    return round(ha + frac * (hb - ha))
+    """Horizon of the schedule at `epoch`, rounded down as in MBPO (`int(y)`)."""
+    return int(schedule_value(schedule, epoch))
 
 
-# Per-task settings. MBPO's target entropies and rollout schedules; MoPAC's real_ratio;
-# the robot tasks use the paper's 50-step episodes, 5 per epoch, MPR horizons 2 -> 5.
+# Per-task settings and where they come from: MBPO's release (jannerm/mbpo, examples/config) for
+# MBPO's target entropies, rollout schedules and updates per step; the MoPAC release
+# (dnandha/mopac, mopac/examples/config) for MoPAC's real ratios, horizon and model-training
+# stop. Deviations from a source, each with its reason:
+# - MoPAC's target entropy: the release sets 0 for every task; here MoPAC takes MBPO's
+#   per-task entropy, so that MoPAC and MBPO differ in their rollouts and real_ratio only (the
+#   Hopper comparison in docs/benchmarks.md was measured so).
+# - MoPAC's random warm-up on InvertedPendulum: the release's 5,000 steps are 20 epochs of
+#   random actions on a task MBPO solves by ~5k steps; both algorithms take MBPO's 500 here.
+# - The hand tasks (OpenHand*) have no published settings besides the paper's robot protocol:
+#   50-step episodes, 5 per epoch (epoch 250 steps), MPR horizon 2 -> 5; one random epoch, the
+#   model refit every epoch, target entropy -4 (= -action dim, SAC's default).
 _TASKS: dict[str, dict[str, Any]] = {
-    "Hopper": {"target_entropy": -1.0, "mbpo_horizon": (20, 100, 1, 15)},
-    "Walker2d": {"target_entropy": -3.0, "mbpo_horizon": (20, 100, 1, 1)},
-    "HalfCheetah": {"target_entropy": -3.0, "mbpo_horizon": (20, 100, 1, 1),
-                    "updates_per_step": 40, "mopac_real_ratio": 0.2},
+    "Hopper": {"target_entropy": -1.0, "mbpo_horizon": (20, 150, 1, 15)},
+    "Walker2d": {"target_entropy": -3.0, "mbpo_horizon": (20, 150, 1, 1)},
+    "HalfCheetah": {"target_entropy": -3.0, "mbpo_horizon": (20, 150, 1, 1),
+                    "updates_per_step": 40, "mopac_real_ratio_schedule": (0, 70, 0.2, 0.8)},
     "Ant": {"target_entropy": -4.0, "mbpo_horizon": (20, 100, 1, 25)},
-    "InvertedPendulum": {"target_entropy": -0.05, "mbpo_horizon": (1, 1, 1, 1),
+    "InvertedPendulum": {"target_entropy": -0.05, "mbpo_horizon": (1, 15, 1, 1),
                          "updates_per_step": 10, "random_steps": 500, "epoch_length": 250,
-                         "mopac_horizon": (1, 1, 5, 5)},
+                         "mopac_horizon": (1, 1, 5, 5), "mopac_real_ratio": 0.05},
     "OpenHand": {"target_entropy": -4.0, "mbpo_horizon": (1, 1, 1, 1), "random_steps": 250,
-                 "epoch_length": 250, "mopac_horizon": (0, 10, 2, 5)},
+                 "epoch_length": 250, "mopac_horizon": (0, 10, 2, 5),
+                 "mopac_model_train_until_epoch": 1_000_000},
 }
 
 
@@ -88,8 +109,10 @@ def preset(env_id: str, algo: str, **overrides: Any) -> AgentConfig:
         if key in task:
             setattr(cfg, key, task[key])
     if algo == "mopac":
-        cfg.real_ratio = task.get("mopac_real_ratio", 0.8)
+        cfg.real_ratio_schedule = task.get("mopac_real_ratio_schedule")
+        cfg.real_ratio = None if cfg.real_ratio_schedule else task.get("mopac_real_ratio", 0.8)
         cfg.rollout_horizon = task.get("mopac_horizon", (1, 1, 5, 5))
+        cfg.model_train_until_epoch = task.get("mopac_model_train_until_epoch", 70)
     elif algo == "mbpo":
         cfg.real_ratio = 0.05
         cfg.rollout_horizon = task.get("mbpo_horizon", (1, 1, 1, 1))

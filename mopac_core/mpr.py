@@ -31,6 +31,10 @@ ActFn = Callable[[int, torch.Tensor], torch.Tensor]
 
 @dataclass
 class MPRConfig:
+    enabled: bool = True
+    """False = the ablation without MPR: from the same start states, with the same member per
+    start state and horizon, replay the policy's own actions a_t ~ pi(s_t) (no samples, no
+    noise, no weighting) and store those transitions"""
     num_samples: int = 100
     """K, noisy action sequences per start state"""
     noise_std: float = 0.5
@@ -96,18 +100,29 @@ def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, v
                               cfg: MPRConfig) -> tuple[Rollout, dict[str, float]]:
     """Run MPR from every start state [N, o]; return the optimised transitions and stats
     (`mpr/return` of the optimised sequences, `mpr/sample_return` mean over samples,
-    `mpr/improvement` their difference, `mpr/weight_max` mean of the largest weight)."""
+    `mpr/improvement` their difference, `mpr/weight_max` mean of the largest weight; with MPR
+    off only `mpr/return`, of the policy's own sequences)."""
     k, act_dim = cfg.num_samples, policy.act_dim
 
     def noisy_policy(t: int, obs: torch.Tensor) -> torch.Tensor:
         act, _ = policy(obs)
         return (act + cfg.noise_std * torch.randn_like(act)).clamp(-1.0, 1.0)
 
+    def own_policy(t: int, obs: torch.Tensor) -> torch.Tensor:
+        return policy(obs)[0]
+
     steps, stats = [], {"mpr/return": 0.0, "mpr/sample_return": 0.0, "mpr/weight_max": 0.0}
     bf16 = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16)
     for s0 in start_obs.split(cfg.chunk):
         n = len(s0)
         members = model_env.model.random_elites(n)
+        if not cfg.enabled:
+            with bf16:
+                ret, _, chunk_steps = discounted_return(model_env, s0, members, horizon, gamma,
+                                                        value, own_policy, cfg.mean_model)
+            steps += chunk_steps
+            stats["mpr/return"] += ret.sum().item()
+            continue
         with bf16:
             sample_ret, executed, _ = discounted_return(
                 model_env, s0.repeat_interleave(k, 0), members.repeat_interleave(k), horizon,
@@ -123,6 +138,8 @@ def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, v
         stats["mpr/sample_return"] += sample_ret.sum().item() / k
         stats["mpr/weight_max"] += w.amax(-1).sum().item()
     stats = {key: v / len(start_obs) for key, v in stats.items()}
+    if not cfg.enabled:
+        return Rollout.collect(steps), {"mpr/return": stats["mpr/return"]}
     stats["mpr/improvement"] = stats["mpr/return"] - stats["mpr/sample_return"]
     return Rollout.collect(steps), stats
 

@@ -49,9 +49,33 @@ def test_warm_up_acts_uniformly_at_random():
     assert agent.train() == {}
 
 
-def test_horizon_schedule_anneals_linearly():
-    assert [rollout_horizon((0, 10, 2, 5), e) for e in (0, 5, 10, 50)] == [2, 4, 5, 5]
+def test_horizon_schedule_anneals_linearly_and_rounds_down_as_mbpo():
+    assert [rollout_horizon((0, 10, 2, 5), e) for e in (0, 5, 7, 10, 50)] == [2, 3, 4, 5, 5]
     assert rollout_horizon((1, 1, 5, 5), 0) == 5
+    assert [rollout_horizon((20, 150, 1, 15), e) for e in (20, 29, 30, 150)] == [1, 1, 2, 15]
+
+
+def test_schedules_count_epochs_from_the_end_of_the_warm_up():
+    """MBPO's and the MoPAC release's epoch 0 starts after the random steps: with 100 random
+    steps and 100-step epochs, the horizon of (0, 2, 1, 3) is 1 at 150 env steps, 2 at 250."""
+    cfg = tiny_config(ENV, "mbpo", rollout_horizon=(0, 2, 1, 3))
+    agent = make_agent(4, 1, cfg, termination_fn(ENV))
+    horizons = {}
+    for step in range(1, 401):
+        agent.observe(np.zeros(4), np.zeros(1), 0.0, np.zeros(4), False)
+        horizons[step] = agent.horizon
+    assert [horizons[s] for s in (150, 199, 200, 250, 300, 400)] == [1, 1, 2, 2, 3, 3]
+
+
+def test_real_ratio_follows_its_schedule_and_two_settings_are_refused():
+    cfg = preset("HalfCheetah-v5", "mopac")
+    assert cfg.real_ratio is None and cfg.real_ratio_schedule == (0, 70, 0.2, 0.8)
+    agent = make_agent(17, 6, cfg, termination_fn("HalfCheetah-v5"))
+    agent.env_steps = cfg.random_steps + 35 * cfg.epoch_length
+    assert agent.real_ratio == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="exactly one of real_ratio"):
+        make_agent(17, 6, preset("HalfCheetah-v5", "mopac", real_ratio=0.5),
+                   termination_fn("HalfCheetah-v5"))
 
 
 def test_epoch_training_equals_many_step_calls_in_gradient_steps():

@@ -132,3 +132,28 @@ def test_tasks_and_random_baseline():
         bench.agent_config(bench.plan(["valve"], ["sac"], [0], 100, "runs", ["horizon=3"])[0])
     returns = bench.random_returns("InvertedPendulum-v5", 3)
     assert returns.shape == (3,) and (returns >= 1).all() and (returns < 100).all()
+
+
+def test_arms_get_their_own_folders_settings_and_lines(tmp_path):
+    """An arm is one algorithm with settings changed: its own folder and summary line, the
+    study's settings first and the arm's last."""
+    arms = [bench.parse_arm("mpr_off=mopac,mpr.enabled=False"),
+            bench.parse_arm("mbpo_r08=mbpo,real_ratio=0.8")]
+    specs = bench.plan(["valve"], ["mopac"], [0], 500, tmp_path, ["updates_per_step=3"],
+                       arms=arms)
+    assert [s.line for s in specs] == ["mopac", "mpr_off", "mbpo_r08"]
+    assert specs[1].folder == str(tmp_path / "valve" / "mpr_off" / "seed0")
+    off, mbpo = bench.agent_config(specs[1]), bench.agent_config(specs[2])
+    assert not off.mpr.enabled and off.updates_per_step == 3 and off.real_ratio == 0.8
+    assert bench.agent_config(specs[0]).mpr.enabled
+    assert mbpo.real_ratio == 0.8 and mbpo.algo == "mbpo"
+    with pytest.raises(ValueError, match="NAME=ALGO"):
+        bench.parse_arm("broken=ppo")
+    with pytest.raises(ValueError, match="share a name"):
+        bench.plan(["valve"], ["mopac"], [0], 500, tmp_path, arms=[bench.Arm("mopac", "mbpo")])
+
+
+def test_difference_interval_is_welchs():
+    diff, half = bench.diff_ci95([3.0, 4.0, 2.0], [1.0, 1.0, 1.0])
+    assert diff == pytest.approx(2.0)
+    assert half == pytest.approx(4.303 * math.sqrt(1.0 / 3), rel=1e-3)  # dof 2

@@ -152,3 +152,23 @@ def test_bf16_rollouts_store_float32_and_agree_with_float32():
     spread = ref.rew.std().item()
     for key in ("mpr/return", "mpr/sample_return"):
         assert abs(low_stats[key] - ref_stats[key]) < 0.01 * spread
+
+
+def test_mpr_off_stores_the_policys_own_rollout_from_the_same_start_states():
+    """`enabled=False`: the same start states, horizon and member per start state, the policy's
+    actions replayed without samples, noise or weights; on the point mass with the zero policy
+    every stored action is 0 and the return is that of standing still, below MPR's."""
+    model = PointMass(goal=1.0)
+    env = ModelEnv(model, model.terminated)
+    start = torch.zeros(64, 2)
+    on = MPRConfig(num_samples=100, noise_std=2.0, temperature=0.05)
+    off = MPRConfig(enabled=False, num_samples=100, noise_std=2.0, temperature=0.05)
+    rollout_on, stats_on = model_predictive_rollouts(env, ZeroPolicy(), _zero_value, start, 4,
+                                                     0.99, on)
+    rollout_off, stats_off = model_predictive_rollouts(env, ZeroPolicy(), _zero_value, start, 4,
+                                                       0.99, off)
+    assert len(rollout_off) == len(rollout_on) == 64 * 4
+    assert rollout_off.act.abs().max() == 0.0
+    torch.testing.assert_close(rollout_off.obs[:64], start)
+    assert set(stats_off) == {"mpr/return"}
+    assert stats_off["mpr/return"] < stats_on["mpr/return"] - 0.5
