@@ -5,7 +5,11 @@ noise sigma, with the model's sampling noise on or off (`mpr.mean_model`).
 For every setting, from the same N start states of D_env (same elite member per start state):
     sample   mean over the K noisy samples of their return (the logged `mpr/sample_return`)
     mpr      return of the replayed weighted-mean sequence (`mpr/return`)
+    gain     weighted mean of the sample returns minus `sample` (`mpr/selection_gain`, >= 0)
+    replay   `mpr` minus that weighted mean (`mpr/replay_loss`): what the replay loses
     policy   the deterministic policy, closed loop, same members and value terminal
+each with Alg. 2's open-loop replay of a_MPR and with `mpr.feedback` (the weighted deviations
+applied around the policy at the replay's own states).
 and the spread of the sample returns within a start state (std over K, mean over N) against
 which lambda should be set, and the largest weight (1/K = uniform, 1 = argmax).
 
@@ -64,6 +68,8 @@ def main() -> None:
     parser.add_argument("--relative", action="store_true",
                         help="lambda in std units of the K returns (mpr.relative_temperature)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--replays", default="open,feedback",
+                        help="open (Alg. 2's a_MPR), feedback (mpr.feedback), or both")
     args = parser.parse_args()
 
     bundle = checkpoint.load(args.run)
@@ -83,21 +89,25 @@ def main() -> None:
         torch.manual_seed(args.seed)
         pol = policy_return(model_env, policy, value, start, args.horizon, gamma, mean_model)
         print(f"\n{label}: deterministic policy return {pol:.3f}")
-        print("  sigma  lambda  spread(R)  w_max  sample    mpr   mpr-sample  mpr-policy")
-        for sigma, lam in itertools.product(map(float, args.noise.split(",")),
-                                            map(float, args.temperatures.split(","))):
+        print("  replay    sigma  lambda  spread(R)  w_max  sample    mpr   mpr-sample"
+              "    gain  replay  mpr-policy")
+        for replay, sigma, lam in itertools.product(args.replays.split(","),
+                                                    map(float, args.noise.split(",")),
+                                                    map(float, args.temperatures.split(","))):
             mpr_cfg = dataclasses.replace(cfg.mpr, noise_std=sigma, temperature=lam,
                                           relative_temperature=args.relative,
-                                          mean_model=mean_model)
+                                          mean_model=mean_model, feedback=replay == "feedback")
             torch.manual_seed(args.seed)
             spread = sample_spread(model_env, policy, value, start, args.horizon, gamma,
                                    mpr_cfg)
             torch.manual_seed(args.seed)
             _, stats = model_predictive_rollouts(model_env, policy, value, start, args.horizon,
                                                  gamma, mpr_cfg)
-            print(f"  {sigma:5.2f}  {lam:6.2f}  {spread:9.3f}  {stats['mpr/weight_max']:5.3f}"
-                  f"  {stats['mpr/sample_return']:6.3f}  {stats['mpr/return']:6.3f}"
-                  f"  {stats['mpr/improvement']:+10.3f}  {stats['mpr/return'] - pol:+10.3f}")
+            print(f"  {replay:8s}  {sigma:5.2f}  {lam:6.2f}  {spread:9.3f}"
+                  f"  {stats['mpr/weight_max']:5.3f}  {stats['mpr/sample_return']:6.3f}"
+                  f"  {stats['mpr/return']:6.3f}  {stats['mpr/improvement']:+10.3f}"
+                  f"  {stats['mpr/selection_gain']:+6.3f}  {stats['mpr/replay_loss']:+6.3f}"
+                  f"  {stats['mpr/return'] - pol:+10.3f}")
 
 
 if __name__ == "__main__":

@@ -45,6 +45,11 @@ class MPRConfig:
     """lambda in units of the std of the K sample returns of each start state instead of in
     return units (the paper's lambda = 1 was set for locomotion rewards; on the hand tasks the
     K returns differ by ~0.2-1 and lambda = 1 makes the weights nearly uniform)"""
+    feedback: bool = False
+    """replay closed loop instead of Alg. 2's open-loop a_MPR: at each replay state s_t the
+    policy's deterministic action mu(s_t) plus the weighted mean of the samples' deviations
+    u_t^i - mu(s_t^i) from their own deterministic actions (MPPI around the policy), so the
+    weighted actions are applied relative to the states they were taken at"""
     mean_model: bool = False
     """evaluate the samples and replay a_MPR with each member's mean prediction, so the weights
     rank actions rather than the model's sampling noise, which the replay would not draw again"""
@@ -101,17 +106,25 @@ def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, v
     """Run MPR from every start state [N, o]; return the optimised transitions and stats
     (`mpr/return` of the optimised sequences, `mpr/sample_return` mean over samples,
     `mpr/improvement` their difference, `mpr/weight_max` mean of the largest weight; with MPR
-    off only `mpr/return`, of the policy's own sequences)."""
+    off only `mpr/return`, of the policy's own sequences). The improvement is the sum of
+    `mpr/selection_gain` (weighted mean of the sample returns minus their plain mean, >= 0: what
+    the weights promise) and `mpr/replay_loss` (the replay's return minus that weighted mean:
+    what replaying the weighted actions through the model keeps of it)."""
     k, act_dim = cfg.num_samples, policy.act_dim
+    deviations: list[torch.Tensor] = []  # with feedback: u_t - mu(s_t) per sample, per step
 
     def noisy_policy(t: int, obs: torch.Tensor) -> torch.Tensor:
         act, _ = policy(obs)
-        return (act + cfg.noise_std * torch.randn_like(act)).clamp(-1.0, 1.0)
+        executed = (act + cfg.noise_std * torch.randn_like(act)).clamp(-1.0, 1.0)
+        if cfg.feedback:
+            deviations.append(executed - policy(obs, True)[0])
+        return executed
 
     def own_policy(t: int, obs: torch.Tensor) -> torch.Tensor:
         return policy(obs)[0]
 
-    steps, stats = [], {"mpr/return": 0.0, "mpr/sample_return": 0.0, "mpr/weight_max": 0.0}
+    steps, stats = [], {"mpr/return": 0.0, "mpr/sample_return": 0.0, "mpr/weight_max": 0.0,
+                        "mpr/weighted_sample_return": 0.0}
     bf16 = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16)
     for s0 in start_obs.split(cfg.chunk):
         n = len(s0)
@@ -128,18 +141,32 @@ def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, v
                 model_env, s0.repeat_interleave(k, 0), members.repeat_interleave(k), horizon,
                 gamma, value, noisy_policy, cfg.mean_model)
         w = importance_weights(sample_ret.view(n, k), cfg.temperature, cfg.relative_temperature)
-        a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
+        if cfg.feedback:
+            shift = torch.einsum("nk,tnka->tna", w, torch.stack(deviations).view(
+                horizon, n, k, act_dim))
+            deviations.clear()
+
+            def replay(t: int, obs: torch.Tensor, d: torch.Tensor = shift) -> torch.Tensor:
+                return (policy(obs, True)[0] + d[t]).clamp(-1.0, 1.0)
+        else:
+            a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
+
+            def replay(t: int, obs: torch.Tensor, a: torch.Tensor = a_mpr) -> torch.Tensor:
+                return a[t]
         with bf16:
             ret, _, chunk_steps = discounted_return(model_env, s0, members, horizon, gamma,
-                                                    value, lambda t, _obs, a=a_mpr: a[t],
-                                                    cfg.mean_model)
+                                                    value, replay, cfg.mean_model)
         steps += chunk_steps
         stats["mpr/return"] += ret.sum().item()
         stats["mpr/sample_return"] += sample_ret.sum().item() / k
         stats["mpr/weight_max"] += w.amax(-1).sum().item()
+        stats["mpr/weighted_sample_return"] += (w * sample_ret.view(n, k)).sum().item()
     stats = {key: v / len(start_obs) for key, v in stats.items()}
     if not cfg.enabled:
         return Rollout.collect(steps), {"mpr/return": stats["mpr/return"]}
     stats["mpr/improvement"] = stats["mpr/return"] - stats["mpr/sample_return"]
+    weighted = stats.pop("mpr/weighted_sample_return")
+    stats["mpr/selection_gain"] = weighted - stats["mpr/sample_return"]
+    stats["mpr/replay_loss"] = stats["mpr/return"] - weighted
     return Rollout.collect(steps), stats
 

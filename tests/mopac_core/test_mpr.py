@@ -172,3 +172,21 @@ def test_mpr_off_stores_the_policys_own_rollout_from_the_same_start_states():
     torch.testing.assert_close(rollout_off.obs[:64], start)
     assert set(stats_off) == {"mpr/return"}
     assert stats_off["mpr/return"] < stats_on["mpr/return"] - 0.5
+
+
+@pytest.mark.parametrize("feedback", [False, True])
+def test_improvement_splits_into_selection_gain_and_replay_loss(feedback):
+    """improvement = selection gain (>= 0) + replay loss; at lambda -> 0 on a deterministic
+    model the replay reproduces the winning sample, open loop or closed loop around a
+    state-dependent policy, so nothing is lost."""
+    model = PointMass(goal=1.0)
+    env = ModelEnv(model, model.terminated)
+    policy = TanhGaussianPolicy(2, 1, (16,))
+    start = torch.randn(32, 2)
+    for lam in (1.0, 0.0):
+        cfg = MPRConfig(num_samples=64, noise_std=0.5, temperature=lam, feedback=feedback)
+        _, stats = model_predictive_rollouts(env, policy, _zero_value, start, 4, 0.9, cfg)
+        assert stats["mpr/selection_gain"] >= 0
+        assert stats["mpr/improvement"] == pytest.approx(
+            stats["mpr/selection_gain"] + stats["mpr/replay_loss"], abs=1e-5)
+    assert stats["mpr/replay_loss"] == pytest.approx(0.0, abs=1e-5)
