@@ -64,8 +64,12 @@ _T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
 
 SUMMARY_COLUMNS = ("task", "algo", "seeds", "partial", "env_steps", "threshold", "reached",
                    "steps_to_threshold", "steps_to_threshold_per_seed", "final_return",
-                   "final_ci95_low", "final_ci95_high", "final_per_seed", "wall_s_per_run",
-                   "wall_s_total")
+                   "final_ci95_low", "final_ci95_high", "final_per_seed", "final30_return",
+                   "final30_ci95_low", "final30_ci95_high", "final30_per_seed",
+                   "wall_s_per_run", "wall_s_total")
+FINAL_EPISODES, FINAL_SEED = 30, 123_456
+"""the final policy of every finished run is evaluated again on this many fresh deterministic
+episodes from this seed (`final_evaluation`)"""
 
 
 def task_spec(name: str, thresholds: dict[str, float] | None = None) -> Task:
@@ -245,6 +249,33 @@ def run_study(specs: Sequence[RunSpec], jobs: int = 1) -> list[str]:
     return lines
 
 
+def final_evaluation(spec: RunSpec, episodes: int = FINAL_EPISODES,
+                     seed: int = FINAL_SEED) -> np.ndarray | None:
+    """Returns [episodes] of fresh deterministic episodes of the run's final policy (None when
+    the run has no checkpoint), cached in the run folder's eval_final.json for that checkpoint;
+    the run folder is otherwise only read."""
+    from mopac_core import checkpoint
+    from mopac_core.trainer import TrainConfig, Trainer
+
+    folder = Path(spec.folder)
+    if not (folder / checkpoint.FILENAME).exists():
+        return None
+    cache = folder / "eval_final.json"
+    bundle = checkpoint.load(folder)
+    key = {"env_steps": int(bundle["agent"]["env_steps"]), "episodes": episodes, "seed": seed}
+    if cache.exists():
+        stored = json.loads(cache.read_text())
+        if {k: stored.get(k) for k in key} == key:
+            return np.array(stored["returns"])
+    cfg = TrainConfig(**{**bundle["train_config"], "out": str(folder)})
+    trainer = Trainer(cfg, from_dict(bundle["agent_config"]), quiet=True)
+    trainer.agent.load_state_dict(bundle["agent"])
+    trainer.eval_env.reset(seed=seed)
+    returns = trainer.evaluate(episodes)
+    cache.write_text(json.dumps({**key, "returns": returns}))
+    return np.array(returns)
+
+
 # -- summary -----------------------------------------------------------------------------------
 def _logged_steps(spec: RunSpec) -> int:
     """Env steps of the run's last logged epoch (0 if none)."""
@@ -285,6 +316,9 @@ def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = No
                  for x, y in curves]
         reached = [r for r in reach if not math.isnan(r)]
         final, half = ci95([y[-1] for _, y in curves])
+        finished = [s for s in logged if _logged_steps(s) >= s.steps]
+        final30 = [r.mean() for r in map(final_evaluation, finished) if r is not None]
+        mean30, half30 = ci95(final30) if final30 else (math.nan, math.nan)
         rows.append({
             "task": task, "algo": algo, "seeds": len(curves),
             "partial": sum(_logged_steps(s) > 0 for s in members) - len(logged),
@@ -298,6 +332,10 @@ def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = No
             "final_ci95_low": round(final - half, 3) if not math.isnan(half) else "",
             "final_ci95_high": round(final + half, 3) if not math.isnan(half) else "",
             "final_per_seed": " ".join(f"{y[-1]:.3f}" for _, y in curves),
+            "final30_return": round(mean30, 3) if final30 else "",
+            "final30_ci95_low": round(mean30 - half30, 3) if not math.isnan(half30) else "",
+            "final30_ci95_high": round(mean30 + half30, 3) if not math.isnan(half30) else "",
+            "final30_per_seed": " ".join(f"{r:.3f}" for r in final30),
             "wall_s_per_run": round(float(np.mean(walls))), "wall_s_total": round(sum(walls)),
         })
     return rows
@@ -313,15 +351,18 @@ def write_summary(rows: Sequence[dict[str, object]], out: str | Path) -> tuple[P
         writer.writerows(rows)
     lines = ["| task | algo | seeds | steps | threshold | reached | steps to threshold "
              "(mean of seeds that reached; per seed) | final eval return (95 % CI) | "
-             "wall s/run |", "|" + "---|" * 9]
+             f"final policy, {FINAL_EPISODES} fresh episodes (95 % CI over seeds) | "
+             "wall s/run |", "|" + "---|" * 10]
     for r in rows:
         ci = (f" [{r['final_ci95_low']}, {r['final_ci95_high']}]"
               if r["final_ci95_low"] != "" else "")
+        ci30 = (f" [{r['final30_ci95_low']}, {r['final30_ci95_high']}]"
+                if r["final30_ci95_low"] != "" else "")
         seeds = f"{r['seeds']}" + (f" (+{r['partial']} unfinished)" if r["partial"] else "")
         lines.append(f"| {r['task']} | {r['algo']} | {seeds} | {r['env_steps']} | "
                      f"{r['threshold']} | {r['reached']} | {r['steps_to_threshold'] or '-'} "
                      f"({r['steps_to_threshold_per_seed']}) | {r['final_return']}{ci} | "
-                     f"{r['wall_s_per_run']} |")
+                     f"{r['final30_return'] or '-'}{ci30} | {r['wall_s_per_run']} |")
     lines += ["", *_target_lines(rows)]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return out / "summary.csv", out / "summary.md"
@@ -342,13 +383,16 @@ def _target_lines(rows: Sequence[dict[str, object]]) -> list[str]:
                 ratio = f"{mopac['steps_to_threshold'] / r['steps_to_threshold']:.2f}x"
             else:
                 ratio = "n/a (not reached by every algorithm)"
-            diff, half = diff_ci95(*(np.array(str(x["final_per_seed"]).split(), float)
+            which = "final30" if mopac["final30_per_seed"] and r["final30_per_seed"] else "final"
+            diff, half = diff_ci95(*(np.array(str(x[f"{which}_per_seed"]).split(), float)
                                      for x in (mopac, r)))
             interval = f" [{diff - half:.3f}, {diff + half:.3f}]" if not math.isnan(half) else ""
+            source = (f"final policies over {FINAL_EPISODES} episodes" if which == "final30"
+                      else "last evaluation")
             lines.append(f"- {task}: MoPAC steps to threshold / {algo}'s = {ratio} "
-                         f"(reached {mopac['reached']} vs {r['reached']}); final return "
-                         f"{mopac['final_return']} vs {r['final_return']}, difference "
-                         f"{diff:.3f}{interval} (95 % Welch interval)")
+                         f"(reached {mopac['reached']} vs {r['reached']}); {source}: "
+                         f"{mopac[f'{which}_return']} vs {r[f'{which}_return']}, difference "
+                         f"{diff:.3f}{interval} (95 % Welch interval over seeds)")
     return lines
 
 

@@ -2,6 +2,7 @@
 interrupted study continues where it stopped (finished runs skipped, a partial run resumed)."""
 
 import csv
+import json
 import math
 import os
 import signal
@@ -10,6 +11,7 @@ import sys
 import time
 
 import matplotlib.image
+import numpy as np
 import pytest
 
 from mopac_core import bench, checkpoint
@@ -80,6 +82,10 @@ def test_study_writes_results_and_resumes_after_a_kill(tmp_path):
                                                            abs=1e-3)
         first = next((int(r["env_steps"]) for r in log if float(r["eval/return"]) >= 5), None)
         assert row["steps_to_threshold_per_seed"] == (str(first) if first else "-")
+        cached = json.loads((run / "eval_final.json").read_text())  # 30 fresh episodes
+        assert cached["env_steps"] == STEPS and len(cached["returns"]) == bench.FINAL_EPISODES
+        assert float(row["final30_return"]) == pytest.approx(np.mean(cached["returns"]),
+                                                             abs=1e-3)
     table = (out / "summary.md").read_text()
     assert f"| InvertedPendulum-v5 | mopac | 1 | {STEPS} | 5.0 |" in table
     assert "MoPAC steps to threshold / sac's" in table
