@@ -255,6 +255,8 @@ class HandSim:
         return cam.xpos.copy(), cam.xmat.reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
 
     def close(self) -> None:
+        """Free the renderers; call from the thread that rendered (their GL context is current
+        there: freeing it elsewhere fails with EGL_BAD_ACCESS)."""
         for renderer in self._renderers.values():
             renderer.close()
         self._renderers.clear()

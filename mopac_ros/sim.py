@@ -174,13 +174,17 @@ class SimNode(Node):
 
     # --- physics thread ----------------------------------------------------------------------
     def run_physics(self) -> None:
-        """The physics loop; an error in it is logged and shuts the node down."""
+        """The physics loop; an error in it is logged and shuts the node down. Its end frees
+        the renderers here, on the thread whose GL context they use."""
         try:
             self._physics_loop()
         except Exception as error:
             if self.context.ok():  # not the publish race of a normal shutdown
                 self.get_logger().fatal(f"physics loop failed: {error!r}")
                 self.context.try_shutdown()
+        finally:
+            with self.lock:
+                self.sim.close()
 
     def _physics_loop(self) -> None:
         c = self.config
