@@ -145,3 +145,19 @@ def test_estop_during_a_crane_reset_aborts_it_and_cuts_torque(ros_domain_id):
         wait_until(lambda: crane[-1].data == "fault", 10, what="crane state fault")
         wait_until(lambda: all(e == 0.0 for e in states[-1].effort), 10, what="torque off")
     assert node.proc.returncode == 0, node.output()
+
+
+def test_a_rendering_sim_shuts_down_without_a_gl_traceback(ros_domain_id):
+    """The renderer's GL context belongs to the physics thread; freed anywhere else (the
+    garbage collector on the main thread at exit) EGL fails with EGL_BAD_ACCESS."""
+    from sensor_msgs.msg import Image
+
+    params = {"scene": "valve", "render": True, "camera_rate": 20.0, "image_width": 160,
+              "image_height": 120, "real_time_factor": 1.0}
+    with NodeProcess("mopac_ros.sim", ros_domain_id, params=params) as node, \
+            RosProbe(ros_domain_id) as probe:
+        images = probe.collect("/camera/image_raw", Image, qos_profile_sensor_data)
+        wait_until(lambda: len(images) >= 3, 60, what="rendered frames")
+        assert node.stop() == 0
+    output = node.output()
+    assert "EGL" not in output and "Traceback" not in output, output
