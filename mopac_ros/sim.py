@@ -5,7 +5,9 @@
 A physics thread advances `HandSim` in ticks of 1 / joint_state_rate s of sim time, publishes
 /clock, /hand/joint_states, /valve/joint_states, /sim/object_pose and the camera (or, in fast
 mode, /object/pose and /object/visible from ground truth), and paces itself to
-`real_time_factor` (0 = as fast as it goes). Topic contract: docs/simulation.md.
+`real_time_factor` (0 = as fast as it goes). Like the hand driver it publishes the latched
+/hand/torque_enabled on start and on every change; releasing /estop leaves torque off until
+/hand/enable. Topic contract: docs/simulation.md.
 """
 
 from __future__ import annotations
@@ -102,6 +104,8 @@ class SimNode(Node):
                                                QoSProfile(depth=10, reliability=latched.reliability,
                                                           durability=latched.durability))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.torque_pub = self.create_publisher(Bool, "/hand/torque_enabled", latched)
+        self._torque_published: bool | None = None
         self.create_subscription(JointState, "/hand/command", self.on_command,
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(Bool, "/estop", self.on_estop, latched)
@@ -115,6 +119,8 @@ class SimNode(Node):
         self._pose_msg = PoseStamped()
         self._pose_msg.header.frame_id = c.palm_frame
         self._camera_info = self.camera_info()
+        with self.lock:
+            self.publish_torque()
         self._running = True
         self._thread = threading.Thread(target=self.run_physics, daemon=True)
         self._thread.start()
@@ -133,6 +139,12 @@ class SimNode(Node):
                 self.rejected_commands += 1
                 self.get_logger().warning(f"dropped /hand/command: {error}")
 
+    def publish_torque(self) -> None:
+        """With `lock` held: publish /hand/torque_enabled if the torque state changed."""
+        if self.sim.enabled != self._torque_published:
+            self._torque_published = self.sim.enabled
+            self.torque_pub.publish(Bool(data=self.sim.enabled))
+
     def on_estop(self, msg: Bool) -> None:
         with self.lock:
             self.estop = bool(msg.data)
@@ -140,7 +152,9 @@ class SimNode(Node):
                 self.sim.enable(False)
                 if self.sim.crane:
                     self.sim.crane.abort()
-        self.get_logger().warning("e-stop: torque off" if msg.data else "e-stop released")
+            self.publish_torque()
+        self.get_logger().warning("e-stop: torque off" if msg.data else
+                                  "e-stop released: torque stays off until /hand/enable")
 
     def on_enable(self, request: SetBool.Request, response: SetBool.Response):
         with self.lock:
@@ -148,6 +162,7 @@ class SimNode(Node):
                 response.success, response.message = False, "e-stop is latched"
                 return response
             self.sim.enable(request.data)
+            self.publish_torque()
         response.success, response.message = True, "torque on" if request.data else "torque off"
         return response
 
@@ -159,6 +174,9 @@ class SimNode(Node):
                 return response
             if self.estop:
                 response.success, response.message = False, "e-stop is latched"
+                return response
+            if not self.sim.enabled:  # the crane would switch the servos on: the operator's call
+                response.success, response.message = False, "hand torque is off (/hand/enable)"
                 return response
             self.crane_done.clear()
             self.sim.crane.start()

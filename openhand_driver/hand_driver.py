@@ -1,9 +1,11 @@
 """The hand driver node: the Model Q's four servos on a Dynamixel bus as ROS topics.
 
 Publishes /hand/joint_states (sensor QoS, every cycle, the joints whose servos answered; none
-when no servo did) and /diagnostics; takes /hand/command (position goals by joint name),
-/hand/enable (SetBool), /hand/reboot (Trigger) and the latched /estop. Torque goes off on
-shutdown, SIGINT and SIGTERM.
+when no servo did), the latched /hand/torque_enabled (on start and on every change: e-stop,
+/hand/enable, the command watchdog's torque_off) and /diagnostics; takes /hand/command (position
+goals by joint name), /hand/enable (SetBool), /hand/reboot (Trigger) and the latched /estop.
+Releasing the e-stop leaves torque off until /hand/enable. Torque goes off on shutdown, SIGINT
+and SIGTERM.
 
     python -m openhand_driver.hand_driver --ros-args -p port:=emulated
 """
@@ -33,6 +35,8 @@ from openhand_driver.node_support import (
 COMMAND_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
 ESTOP_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
                        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+TORQUE_QOS = ESTOP_QOS
+"""QoS of /hand/torque_enabled (latched: a late subscriber gets the present state)."""
 
 
 class HandDriverNode(Node):
@@ -56,6 +60,8 @@ class HandDriverNode(Node):
         self.joint_pub = self.create_publisher(JointState, "/hand/joint_states",
                                                qos_profile_sensor_data)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.torque_pub = self.create_publisher(Bool, "/hand/torque_enabled", TORQUE_QOS)
+        self._torque_published: bool | None = None
         self.create_subscription(JointState, "/hand/command", self.on_command, COMMAND_QOS)
         self.create_subscription(Bool, "/estop", self.on_estop, ESTOP_QOS)
         self.create_service(SetBool, "/hand/enable", self.on_enable)
@@ -64,10 +70,18 @@ class HandDriverNode(Node):
         self.create_timer(diagnostics_period, self.on_diagnostics)
         if enable_on_start:  # last: nothing after it can fail and leave torque on unattended
             self.get_logger().info(self.hand.enable(True, time.monotonic())[1])
+        self.publish_torque()
         self.get_logger().info(f"hand driver on {self.bus.port_name} at {rate:.0f} Hz")
+
+    def publish_torque(self) -> None:
+        """Publish /hand/torque_enabled if the hand's torque state changed since last time."""
+        if self.hand.enabled != self._torque_published:
+            self._torque_published = self.hand.enabled
+            self.torque_pub.publish(Bool(data=self.hand.enabled))
 
     def on_cycle(self) -> None:
         state = self.hand.cycle(time.monotonic())
+        self.publish_torque()  # the command watchdog may have switched torque off
         if not state.names:  # no servo answered: silence, so consumers see the states stop
             return
         msg = JointState()
@@ -85,11 +99,14 @@ class HandDriverNode(Node):
 
     def on_estop(self, msg: Bool) -> None:
         self.hand.estop(msg.data)
-        self.get_logger().warning("e-stop: torque off" if msg.data else "e-stop released")
+        self.publish_torque()
+        self.get_logger().warning("e-stop: torque off" if msg.data else
+                                  "e-stop released: torque stays off until /hand/enable")
 
     def on_enable(self, request: SetBool.Request, response: SetBool.Response
                   ) -> SetBool.Response:
         response.success, response.message = self.hand.enable(request.data, time.monotonic())
+        self.publish_torque()  # before the reply: a caller that sees success finds the topic set
         note = f"enable {request.data}: {response.message}"
         if response.success:
             self.get_logger().info(note)

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
@@ -29,6 +30,11 @@ def seconds(stamp) -> float:
 
 def command(names: list[str], positions: list[float]) -> JointState:
     return JointState(name=names, position=positions)
+
+
+def status_value(diagnostics: DiagnosticArray, key: str) -> str | None:
+    """`key` of the sim's status in one /diagnostics message."""
+    return {kv.key: kv.value for kv in diagnostics.status[0].values}.get(key)
 
 
 def test_commands_move_fingers_clock_runs_at_the_factor_and_estop_cuts_torque(ros_domain_id):
@@ -62,16 +68,27 @@ def test_commands_move_fingers_clock_runs_at_the_factor_and_estop_cuts_torque(ro
         # that a message lost on the way does not count
         stamps = np.array([seconds(m.header.stamp) for m in states[-100:]])
         assert np.median(stamps[10:] - stamps[:-10]) / 10 == pytest.approx(0.01, rel=0.05)
-        # e-stop: torque off (zero effort) and enable refused while latched
+        # e-stop: torque off (zero effort, the latched /hand/torque_enabled false) and enable
+        # refused while latched; the release leaves torque off until /hand/enable
+        torque = probe.collect("/hand/torque_enabled", Bool, LATCHED)
+        wait_until(lambda: torque, 30, what="the latched torque state")
+        assert [m.data for m in torque] == [True]
         estop = probe.publisher("/estop", Bool, LATCHED)
         estop.publish(Bool(data=True))
         wait_until(lambda: all(e == 0.0 for e in states[-1].effort), 30, what="torque off")
+        wait_until(lambda: len(torque) == 2, 30, what="torque off on the topic")
         refused = probe.call(SetBool, "/hand/enable", SetBool.Request(data=True))
         assert not refused.success and "e-stop" in refused.message
+        diagnostics = probe.collect("/diagnostics", DiagnosticArray)
         estop.publish(Bool(data=False))
-        wait_until(lambda: probe.call(SetBool, "/hand/enable",
-                                      SetBool.Request(data=True)).success, 30, 0.5,
-                   what="torque back on after the e-stop is released")
+        wait_until(lambda: diagnostics and status_value(diagnostics[-1], "estop") == "False", 30,
+                   what="the release in /diagnostics")
+        assert status_value(diagnostics[-1], "torque") == "off"
+        assert all(e == 0.0 for e in states[-1].effort)
+        assert [m.data for m in torque] == [True, False]
+        assert probe.call(SetBool, "/hand/enable", SetBool.Request(data=True)).success
+        wait_until(lambda: len(torque) == 3, 30, what="torque on on the topic")
+        assert [m.data for m in torque] == [True, False, True]
     assert node.proc.returncode == 0, node.output()
 
 
@@ -99,8 +116,6 @@ def test_crane_reset_returns_the_dropped_apple_to_the_grasp(ros_domain_id):
 
 
 def test_rendered_camera_frames_show_the_tag_at_its_true_distance(ros_domain_id):
-    import numpy as np
-    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import CameraInfo, Image
 
     from apriltag_tracker.detector import SafeDetector as Detector
@@ -139,11 +154,23 @@ def test_estop_during_a_crane_reset_aborts_it_and_cuts_torque(ros_domain_id):
         wait_until(client.service_is_ready, 30, what="/crane/reset")
         future = client.call_async(Trigger.Request())
         wait_until(lambda: crane[-1].data == "lifting", 30, what="the crane lifting")
-        probe.publisher("/estop", Bool, LATCHED).publish(Bool(data=True))
+        estop = probe.publisher("/estop", Bool, LATCHED)
+        estop.publish(Bool(data=True))
         wait_until(future.done, 30, what="the aborted reset's reply")
         assert not future.result().success and "fault" in future.result().message
         wait_until(lambda: crane[-1].data == "fault", 10, what="crane state fault")
         wait_until(lambda: all(e == 0.0 for e in states[-1].effort), 10, what="torque off")
+        # released, the crane does not switch the servos on by itself: the operator does
+        diagnostics = probe.collect("/diagnostics", DiagnosticArray)
+        estop.publish(Bool(data=False))
+        wait_until(lambda: diagnostics and status_value(diagnostics[-1], "estop") == "False", 30,
+                   what="the release in /diagnostics")
+        refused = probe.call(Trigger, "/crane/reset", Trigger.Request(), timeout=60)
+        assert not refused.success and "torque is off" in refused.message
+        assert all(e == 0.0 for e in states[-1].effort)
+        assert probe.call(SetBool, "/hand/enable", SetBool.Request(data=True)).success
+        reply = probe.call(Trigger, "/crane/reset", Trigger.Request(), timeout=60)
+        assert reply.success, reply.message
     assert node.proc.returncode == 0, node.output()
 
 

@@ -15,7 +15,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
 from openhand_driver import control_table as ct
-from openhand_driver.hand_driver import COMMAND_QOS, ESTOP_QOS
+from openhand_driver.hand_driver import COMMAND_QOS, ESTOP_QOS, TORQUE_QOS
 from openhand_driver.motors import JOINT_NAMES, default_hand
 from tests.openhand_driver.emulation import LATENCY_MS
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
@@ -126,6 +126,8 @@ def test_command_watchdog(ros_domain_id, emulator, action):
     params = {"command_timeout": 0.5, "timeout_action": action}
     with RosProbe(ros_domain_id) as probe, driver(ros_domain_id, emulator.path, **params):
         diagnostics = probe.collect("/diagnostics", DiagnosticArray)
+        torque_state = probe.collect("/hand/torque_enabled", Bool, TORQUE_QOS)
+        wait_until(lambda: torque_state and torque_state[-1].data, 60, what="torque on")
         command = probe.publisher("/hand/command", JointState, COMMAND_QOS)
         command.publish(JointState(name=["twist"], position=[0.8]))
         wait_until(lambda: status_value(diagnostics, "hand_driver", "command_timeout") == "True",
@@ -137,16 +139,24 @@ def test_command_watchdog(ros_domain_id, emulator, action):
                        30, what="goal = present position")
         else:
             wait_until(lambda: not any(torque(emulator).values()), 30, what="torque off")
+            wait_until(lambda: not torque_state[-1].data, 30,
+                       what="torque off on /hand/torque_enabled")
 
 
 def test_estop_turns_torque_off_and_sigterm_leaves_the_hand_safe(ros_domain_id, emulator):
+    """/hand/torque_enabled (latched) follows the e-stop and /hand/enable; releasing the e-stop
+    leaves torque off until the operator's /hand/enable."""
     with RosProbe(ros_domain_id) as probe, driver(ros_domain_id, emulator.path) as node:
         states = probe.collect("/hand/joint_states", JointState, qos_profile_sensor_data)
         wait_until(lambda: states and all(torque(emulator).values()), 60,
                    what="the driver up with torque on")
+        torque_state = probe.collect("/hand/torque_enabled", Bool, TORQUE_QOS)
+        wait_until(lambda: torque_state, 30, what="the latched torque state")
+        assert [m.data for m in torque_state] == [True]
         estop = probe.publisher("/estop", Bool, ESTOP_QOS)
         estop.publish(Bool(data=True))
         wait_until(lambda: not any(torque(emulator).values()), 30, what="e-stop torque off")
+        wait_until(lambda: len(torque_state) == 2, 30, what="torque off on the topic")
         refused = call(probe, SetBool, "/hand/enable", SetBool.Request(data=True))
         assert not refused.success and "e-stop" in refused.message
         assert not any(torque(emulator).values())
@@ -154,9 +164,17 @@ def test_estop_turns_torque_off_and_sigterm_leaves_the_hand_safe(ros_domain_id, 
         estop.publish(Bool(data=False))
         wait_until(lambda: status_value(diagnostics, "hand_driver", "estop") == "False", 30,
                    what="the release in /diagnostics")  # the request must not overtake it
+        seen = len(diagnostics)  # cycles go on after the release: torque stays off
+        wait_until(lambda: len(diagnostics) >= seen + 3, 30, what="more diagnostics")
+        assert status_value(diagnostics, "hand_driver", "enabled") == "False"
+        assert not any(torque(emulator).values())
+        assert [m.data for m in torque_state] == [True, False]
         reply = call(probe, SetBool, "/hand/enable", SetBool.Request(data=True))
         assert reply.success, reply.message
         assert all(torque(emulator).values())
+        # published before the reply; it may still be on its way
+        wait_until(lambda: len(torque_state) == 3, 30, what="torque on on the topic")
+        assert [m.data for m in torque_state] == [True, False, True]
         assert node.stop(signal.SIGTERM) == 0
         assert not any(torque(emulator).values())
 
