@@ -1,8 +1,10 @@
 """python -m bringup sim|real|offline [--config FILE] [--set NODE.PARAM=VALUE ...] [--run-dir DIR]
 python -m bringup echo TOPIC [--once] [--count N] [--type pkg/msg/Type]
 python -m bringup list
+python -m bringup enable [--off] [--timeout S]
 
-Starts a node graph from a profile (docs/bringup.md), or inspects the running graph.
+Starts a node graph from a profile (docs/bringup.md), inspects the running graph, or switches
+the hand's torque on (or off) for the operator (docs/hardware.md).
 """
 
 from __future__ import annotations
@@ -21,10 +23,15 @@ def main(argv: list[str] | None = None) -> int:
         from bringup import echo  # imports rclpy; the supervisor does not need it
 
         return echo.main(argv)
+    if argv and argv[0] == "enable":
+        from bringup import enable
+
+        return enable.main(argv[1:])
     parser = argparse.ArgumentParser(
         prog="python -m bringup", description="Start a MoPAC node graph from a profile.",
         epilog="Inspect a running graph: `python -m bringup echo TOPIC` (see echo --help) and "
-               "`python -m bringup list`.")
+               "`python -m bringup list`. Re-enable the hand after an e-stop: "
+               "`python -m bringup enable` (see enable --help).")
     parser.add_argument("profile", nargs="?", choices=PROFILES,
                         help="profile; its file is bringup/config/PROFILE.yaml")
     parser.add_argument("--config", metavar="FILE", help="profile file instead of the default")

@@ -9,6 +9,11 @@ transition is marked `valid` = 0. Stale or non-finite sensors end the episode wi
 transition for that step. Every episode ends with a `/mopac/episode` summary; `/diagnostics`
 reports the node's health. Observation and reward come from `mopac_ros.tasks`, the code the
 Gymnasium envs run. Topic contract: DESIGN.md.
+
+While `/estop` is latched or the hand reports torque off (`/hand/torque_enabled`) no episode
+runs: an episode this interrupts ends without a transition for that step, and its place in the
+schedule is run again, from the home pose, once the operator has re-enabled the hand
+(`python -m bringup enable`). The node never calls `/hand/enable` itself.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
-from std_srvs.srv import SetBool, Trigger
+from std_srvs.srv import Trigger
 
 from mopac_ros import segments
 from mopac_ros.episodes import (
@@ -35,6 +40,7 @@ from mopac_ros.episodes import (
     EpisodeRecord,
     EpisodeSchedule,
     LatencyStats,
+    OperatorGate,
     SensorCache,
 )
 from mopac_ros.segments import SegmentError
@@ -50,8 +56,15 @@ WALL_SENSOR_TIMEOUT = 2.0
 node's clock says (a dead sim also stops /clock)."""
 
 
+ENABLE_COMMAND = "python -m bringup enable"
+
+
 class EndEpisode(Exception):
     """The episode cannot go on; the message is the reason."""
+
+
+class Interrupted(EndEpisode):
+    """An e-stop or a torque loss: the episode is run again once the operator re-enables."""
 
 
 class EnvNode(Node):
@@ -69,7 +82,7 @@ class EnvNode(Node):
         self.sensors = SensorCache()
         self._sensor_lock = threading.Lock()
         self._hand_wall = 0.0
-        self._estop = False
+        self.gate = OperatorGate()
 
         self._expected_step = -1
         self._action: np.ndarray | None = None
@@ -77,7 +90,8 @@ class EnvNode(Node):
         self.latency = LatencyStats()
         self.step_id = 0
         self.counts = {"missed_actions": 0, "rejected_actions": 0, "late_actions": 0,
-                       "dropped_sensor_messages": 0, "episodes": 0, "transitions": 0}
+                       "dropped_sensor_messages": 0, "episodes": 0, "interrupted_episodes": 0,
+                       "transitions": 0}
         self.last_reason = ""
 
         self.obs_pub = self.create_publisher(Float64MultiArray, "/mopac/observation", RELIABLE)
@@ -94,6 +108,7 @@ class EnvNode(Node):
         self.create_subscription(Bool, "/object/visible", self.on_visible, sensors)
         self.create_subscription(Float64MultiArray, "/mopac/action", self.on_action, RELIABLE)
         self.create_subscription(Bool, "/estop", self.on_estop, LATCHED)
+        self.create_subscription(Bool, "/hand/torque_enabled", self.on_torque, LATCHED)
         self.create_subscription(DiagnosticStatus, "/mopac/learner/status", self.on_learner,
                                  10)
         # The learner process (`session`) that reports progress, its env_steps when first seen,
@@ -103,7 +118,6 @@ class EnvNode(Node):
         self.learner_progress: tuple[int, int] | None = None  # (env_steps, pending_steps)
         self.learner_baseline = 0
         self.learn_steps = 0  # learning transitions sent since the session was first seen
-        self.enable_client = self.create_client(SetBool, "/hand/enable")
         self.reset_client = self.create_client(Trigger, "/crane/reset")
         self.create_timer(1.0, self.publish_diagnostics)
         self.finished = threading.Event()
@@ -168,9 +182,20 @@ class EnvNode(Node):
         self._sensor_update(self.sensors.update_visible, msg.data)
 
     def on_estop(self, msg: Bool) -> None:
-        self._estop = bool(msg.data)
-        if self._estop:
-            self.get_logger().warning("e-stop: episodes paused until /estop is false")
+        self.gate.set_estop(bool(msg.data))
+        if msg.data:
+            self.get_logger().warning("e-stop: episodes paused")
+        else:
+            self.get_logger().warning(f"e-stop released: the hand stays off until the operator "
+                                      f"re-enables it ({ENABLE_COMMAND})")
+
+    def on_torque(self, msg: Bool) -> None:
+        was = self.gate.torque
+        self.gate.set_torque(bool(msg.data))
+        if msg.data and not was:
+            self.get_logger().info("hand torque on")
+        elif not msg.data and was is not False:
+            self.get_logger().warning("hand torque off: episodes paused")
 
     def on_learner(self, msg: DiagnosticStatus) -> None:
         values = {kv.key: kv.value for kv in msg.values}
@@ -208,12 +233,14 @@ class EnvNode(Node):
         """Episodes until `episodes` are done or the node shuts down."""
         self.wait_for_sensors()
         self.wait_for_learner()
-        self.enable_hand()
-        episode = 0
-        while rclpy.ok() and (not self.cfg.episodes or episode < self.cfg.episodes):
-            if self.cfg.wait_for_training and self.schedule.ends_epoch(episode):
+        episode = 0  # id of the next episode
+        slot = 0  # its place in the schedule: an interrupted episode's place is run again
+        while rclpy.ok() and (not self.cfg.episodes or slot < self.cfg.episodes):
+            if self.cfg.wait_for_training and self.schedule.ends_epoch(slot):
                 self.wait_for_training()
-            self.run_episode(episode)
+            self.wait_for_operator()
+            if self.run_episode(episode, self.schedule.is_evaluation(slot)):
+                slot += 1
             episode += 1
         self.finished.set()
 
@@ -261,14 +288,33 @@ class EnvNode(Node):
                 return
             time.sleep(0.05)
 
-    def enable_hand(self) -> None:
-        if not self.enable_client.wait_for_service(timeout_sec=10.0):
-            self.get_logger().warning("/hand/enable not available; assuming torque is on")
-            return
-        result = call_service(self.enable_client, SetBool.Request(data=True), 10.0,
-                              resend_after=2.0)
-        if result is None or not result.success:
-            self.get_logger().error(f"/hand/enable failed: {result and result.message}")
+    def operator_message(self) -> str:
+        """What the node waits for while the gate is closed ('' while it is open)."""
+        hold = self.gate.hold()
+        if not hold:
+            return ""
+        if not self.gate.needs_operator():
+            return "waiting for /hand/torque_enabled from the hand"
+        todo = "release /estop, then " if self.gate.estop else ""
+        return f"waiting for the operator: {hold} ({todo}{ENABLE_COMMAND})"
+
+    def wait_for_operator(self) -> None:
+        """Hold while the e-stop is latched or the hand's torque is off, saying so once per
+        cause; only the operator re-enables the hand."""
+        logged = ""
+        while rclpy.ok() and (message := self.operator_message()):
+            if message != logged:
+                self.get_logger().warning(message)
+                logged = message
+            time.sleep(0.05)
+        if logged:
+            self.get_logger().info("hand enabled: episodes go on from the home pose")
+
+    def check_gate(self, losses: int) -> None:
+        """Raise Interrupted if an e-stop or torque loss came since the gate showed `losses`."""
+        cause = self.gate.interruption(losses)
+        if cause:
+            raise Interrupted(f"interrupted: {cause}")
 
     def stale(self) -> str:
         with self._sensor_lock:
@@ -307,36 +353,47 @@ class EnvNode(Node):
         if result is None or not result.success:
             raise EndEpisode(f"reset failed: {result.message if result else 'timeout'}")
 
-    def run_episode(self, episode: int) -> None:
-        evaluation = self.schedule.is_evaluation(episode)
+    def run_episode(self, episode: int, evaluation: bool) -> bool:
+        """One episode; False if an e-stop or torque loss interrupted it (it is to be run
+        again)."""
         record = EpisodeRecord(episode, evaluation)
         goals = np.asarray(self.cfg.home_pose, dtype=float)
+        losses = self.gate.losses
+        interrupted = ""
         try:
-            while self._estop and rclpy.ok():
-                time.sleep(0.05)
             self.wait_for_sensors()
             self.command(goals)
             self.wait_clock(self.now(), self.cfg.home_time)
             if self.cfg.reset_object:
+                self.check_gate(losses)
                 self.reset_object()
+            self.check_gate(losses)
             try:
                 obs = self.task.reset(self.reading())
             except ValueError as err:
                 raise EndEpisode(str(err)) from None
             for t in range(self.cfg.episode_steps):
-                obs, goals, result = self.step(obs, goals, episode, evaluation, t, record)
+                obs, goals, result = self.step(obs, goals, episode, evaluation, t, record,
+                                               losses)
                 if result.terminated:
                     raise EndEpisode(result.reason or "terminated")
-                if self._estop:
-                    raise EndEpisode("e-stop")
             record.end_reason = "time limit"
         except EndEpisode as end:
             record.end_reason = str(end)
-        self.command(goals)  # hold where the episode ended
+            interrupted = self.gate.interruption(losses)
+            if interrupted and not isinstance(end, Interrupted):  # e.g. a refused reset
+                record.end_reason = f"interrupted: {interrupted} ({end})"
+        if interrupted:
+            self.counts["interrupted_episodes"] += 1
+        else:
+            self.command(goals)  # hold where the episode ended
         self.finish_episode(record)
+        return not interrupted
 
     def step(self, obs: np.ndarray, goals: np.ndarray, episode: int, evaluation: bool, t: int,
-             record: EpisodeRecord) -> tuple[np.ndarray, np.ndarray, TaskStep]:
+             record: EpisodeRecord, losses: int) -> tuple[np.ndarray, np.ndarray, TaskStep]:
+        """One control period; no transition if the gate closed since it showed `losses`."""
+        self.check_gate(losses)
         start = self.now()
         step = self.step_id
         self.step_id += 1
@@ -359,6 +416,7 @@ class EnvNode(Node):
             result = self.task.step(self.reading())
         except ValueError as err:
             raise EndEpisode(str(err)) from None
+        self.check_gate(losses)  # a step the hand did not take with torque is not learned from
         truncated = t == self.cfg.episode_steps - 1 and not result.terminated
         self.transition_pub.publish(segments.to_msg(segments.pack({
             "obs": obs, "action": action, "reward": result.reward,
@@ -388,13 +446,15 @@ class EnvNode(Node):
             self.get_logger().warning(text)
 
     def publish_diagnostics(self) -> None:
-        reason = self.stale()
-        level = DiagnosticStatus.WARN if reason or self._estop else DiagnosticStatus.OK
+        message = self.operator_message() or self.stale()
+        level = DiagnosticStatus.WARN if message else DiagnosticStatus.OK
+        torque = {None: "unknown", True: "on", False: "off"}[self.gate.torque]
         status = DiagnosticStatus(
             level=level, name="mopac_env", hardware_id=self.cfg.scene,
-            message=reason or ("e-stop" if self._estop else "running"),
+            message=message or "running",
             values=[KeyValue(key=k, value=str(v)) for k, v in
                     {**self.counts, "step": self.step_id, "last_end_reason": self.last_reason,
+                     "estop": self.gate.estop, "torque": torque,
                      "clipped_actions": self.action_map.clipped,
                      **self.latency.summary()}.items()])
         msg = DiagnosticArray(status=[status])

@@ -206,3 +206,47 @@ class SensorCache:
             motor_effort=self.effort.copy(), valve_angle=self.valve_angle,
             valve_velocity=self.valve_velocity, object_position=self.object_position.copy(),
             object_quaternion=self.object_quaternion.copy(), object_visible=self.object_visible)
+
+
+class OperatorGate:
+    """Whether episodes may move the hand: not while the e-stop is latched or the hand's torque
+    is off (`/hand/torque_enabled`), nor before the hand has said which.
+
+    Releasing the e-stop does not open the gate: an e-stop means torque off, and only the
+    operator's `/hand/enable` turns it on again (the hand then reports torque on). `losses`
+    counts e-stops and torque losses, so an episode can tell that one happened during it even
+    if the gate is open again.
+    """
+
+    def __init__(self) -> None:
+        self.estop = False
+        self.torque: bool | None = None  # None until the hand reports
+        self.losses = 0
+
+    def set_estop(self, active: bool) -> None:
+        if active and not self.estop:
+            self.losses += 1
+        self.estop = active
+        if active:  # whatever torque message is still on its way, the e-stop switched it off
+            self.torque = False
+
+    def set_torque(self, on: bool) -> None:
+        if self.torque and not on:
+            self.losses += 1
+        self.torque = on
+
+    def hold(self) -> str:
+        """Why the hand must not move now ('e-stop', 'torque off', 'no torque state'), or ''."""
+        if self.estop:
+            return "e-stop"
+        if self.torque is None:
+            return "no torque state"
+        return "" if self.torque else "torque off"
+
+    def interruption(self, losses: int) -> str:
+        """Why an episode that started at `losses` must end, or '' if it may go on."""
+        return self.hold() or ("torque lost" if self.losses != losses else "")
+
+    def needs_operator(self) -> bool:
+        """True while only the operator can open the gate (release the e-stop, re-enable)."""
+        return self.estop or self.torque is False

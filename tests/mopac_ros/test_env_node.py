@@ -1,21 +1,28 @@
 """The environment node against the real sim node over real DDS, with this test as the learner:
 malformed, NaN and out-of-range actions never reach /hand/command; missed steps are marked;
-a stopped sim ends the episode and the node waits for it to come back."""
+a stopped sim ends the episode and the node waits for it to come back; after an e-stop or a
+torque loss it waits for the operator's `python -m bringup enable`."""
 
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Bool, Float64MultiArray, MultiArrayDimension
 
 from mopac_ros import segments
 from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS
-from tests.ros_helpers import NodeProcess, RosProbe, wait_until
+from tests.ros_helpers import NodeProcess, RosProbe, ros_env, wait_until
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 SIM = {"render": False, "real_time_factor": 1.0, "joint_state_rate": 50.0}
 ENV = {"use_sim_time": True, "episode_steps": 8, "eval_episodes": 0, "home_time": 0.2,
@@ -131,3 +138,94 @@ def test_a_failed_reset_ends_the_episode_with_its_reason_and_the_node_keeps_runn
     summary = {kv.key: kv.value for kv in episodes[0].values}
     assert summary["length"] == "0"  # no step of a reset-less episode is taken
     assert summary["end_reason"] == "reset failed: no crane in scene valve", summary
+
+
+def _status(diagnostics: list, name: str) -> list[DiagnosticStatus]:
+    """Every status called `name` in the /diagnostics messages received so far, in order."""
+    return [st for msg in list(diagnostics) for st in msg.status if st.name == name]
+
+
+def _values(status: DiagnosticStatus) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_after_an_estop_or_torque_loss_the_env_waits_for_the_operator(ros_domain_id):
+    """E-stop: the episode is interrupted; released, the hand stays off and no transition or
+    episode flows while /diagnostics says the node waits for the operator; `python -m bringup
+    enable` resumes it with a new episode from the home pose. A torque loss alike: the env
+    never switches torque on itself."""
+    with RosProbe(ros_domain_id) as probe:
+        transitions = probe.collect("/mopac/transition", Float64MultiArray, 1000)
+        episodes = probe.collect("/mopac/episode", DiagnosticStatus, 100)
+        diagnostics = probe.collect("/diagnostics", DiagnosticArray, 100)
+        action_pub = probe.node.create_publisher(Float64MultiArray, "/mopac/action", 100)
+        probe.node.create_subscription(  # a learner that always answers in range
+            Float64MultiArray, "/mopac/observation",
+            lambda m: action_pub.publish(_action([0.3, 0.2, 0.1, 0.4],
+                                                 int(segments.from_msg(m)["step"][0]))), 100)
+
+        def rows() -> list[dict]:
+            return [segments.from_msg(m) for m in list(transitions)]
+
+        def env_waits(text: str, **values: str):
+            def check():
+                statuses = _status(diagnostics, "mopac_env")
+                last = statuses[-1] if statuses else None
+                return last and text in last.message and all(
+                    _values(last).get(k) == v for k, v in values.items())
+            return check
+
+        def enable(*args: str) -> subprocess.CompletedProcess:
+            return subprocess.run([sys.executable, "-m", "bringup", "enable", *args],
+                                  env=ros_env(ros_domain_id), capture_output=True, text=True,
+                                  timeout=120)
+
+        with NodeProcess("mopac_ros.sim", ros_domain_id, SIM) as sim, \
+                NodeProcess("mopac_ros.env", ros_domain_id, {**ENV, "episodes": 0}) as env:
+            wait_until(lambda: sum(r["valid"][0] for r in rows()) >= 3, 240,
+                       what=f"valid transitions\n{env.output()}")
+            estop = probe.publisher("/estop", Bool, LATCHED, subscribers=2)  # sim and env
+            estop.publish(Bool(data=True))
+            wait_until(env_waits("waiting for the operator: e-stop", estop="True"), 60,
+                       what=f"the env waiting on the e-stop\n{env.output()}")
+            wait_until(lambda: any("interrupted" in e.message for e in list(episodes)), 60,
+                       what=f"the interrupted episode\n{env.output()}")
+            [stopped] = [e for e in list(episodes) if "interrupted" in e.message]
+            assert stopped.message == "interrupted: e-stop"
+            interrupted = int(_values(stopped)["episode"])
+
+            estop.publish(Bool(data=False))
+            wait_until(env_waits("waiting for the operator: torque off", estop="False",
+                                 torque="off"), 60,
+                       what=f"the env waiting for re-enabling\n{env.output()}")
+            held, ended = len(transitions), len(episodes)
+            seen = len(_status(diagnostics, "mopac_env"))
+            wait_until(lambda: len(_status(diagnostics, "mopac_env")) >= seen + 3, 60,
+                       what="three more seconds of env diagnostics")
+            assert all("waiting for the operator" in st.message
+                       for st in _status(diagnostics, "mopac_env")[seen:])
+            assert (len(transitions), len(episodes)) == (held, ended)
+            assert all(_values(st)["torque"] == "off" for st in _status(diagnostics, "sim")[-3:])
+
+            result = enable()
+            assert result.returncode == 0, result.stderr
+            assert result.stdout.strip() == "/hand/enable true: torque on"
+            wait_until(lambda: sum(r["valid"][0] for r in rows()[held:]) >= 3, 120,
+                       what=f"valid transitions after re-enabling\n{env.output()}")
+            resumed = rows()[held:]
+            assert all(int(r["episode"][0]) > interrupted for r in resumed)
+            assert "episodes go on from the home pose" in env.output()
+
+            result = enable("--off")  # a torque loss: the env waits, and never re-enables
+            assert result.returncode == 0, result.stderr
+            wait_until(env_waits("waiting for the operator: torque off", torque="off"), 60,
+                       what=f"the env waiting after the torque loss\n{env.output()}")
+            seen = len(_status(diagnostics, "sim"))
+            wait_until(lambda: len(_status(diagnostics, "sim")) >= seen + 2, 60,
+                       what="two seconds for the last transitions on their way")
+            held, seen = len(transitions), seen + 2
+            wait_until(lambda: len(_status(diagnostics, "sim")) >= seen + 3, 60,
+                       what="three more seconds of sim diagnostics")
+            assert all(_values(st)["torque"] == "off" for st in _status(diagnostics, "sim")[seen:])
+            assert len(transitions) == held
+            assert env.alive() and sim.alive()
