@@ -32,6 +32,7 @@ from std_srvs.srv import SetBool, Trigger
 from mopac_ros.hand_model.model import Randomization
 from mopac_ros.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
+from openhand_driver.hand_driver import TorqueStatePublisher
 from openhand_driver.node_support import declare_config, run
 from openhand_driver.params import param
 
@@ -104,8 +105,7 @@ class SimNode(Node):
                                                QoSProfile(depth=10, reliability=latched.reliability,
                                                           durability=latched.durability))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.torque_pub = self.create_publisher(Bool, "/hand/torque_enabled", latched)
-        self._torque_published: bool | None = None
+        self.torque_state = TorqueStatePublisher(self)
         self.create_subscription(JointState, "/hand/command", self.on_command,
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(Bool, "/estop", self.on_estop, latched)
@@ -119,8 +119,7 @@ class SimNode(Node):
         self._pose_msg = PoseStamped()
         self._pose_msg.header.frame_id = c.palm_frame
         self._camera_info = self.camera_info()
-        with self.lock:
-            self.publish_torque()
+        self.torque_state.update(self.sim.enabled)
         self._running = True
         self._thread = threading.Thread(target=self.run_physics, daemon=True)
         self._thread.start()
@@ -139,12 +138,6 @@ class SimNode(Node):
                 self.rejected_commands += 1
                 self.get_logger().warning(f"dropped /hand/command: {error}")
 
-    def publish_torque(self) -> None:
-        """With `lock` held: publish /hand/torque_enabled if the torque state changed."""
-        if self.sim.enabled != self._torque_published:
-            self._torque_published = self.sim.enabled
-            self.torque_pub.publish(Bool(data=self.sim.enabled))
-
     def on_estop(self, msg: Bool) -> None:
         with self.lock:
             self.estop = bool(msg.data)
@@ -152,7 +145,7 @@ class SimNode(Node):
                 self.sim.enable(False)
                 if self.sim.crane:
                     self.sim.crane.abort()
-            self.publish_torque()
+            self.torque_state.update(self.sim.enabled)
         self.get_logger().warning("e-stop: torque off" if msg.data else
                                   "e-stop released: torque stays off until /hand/enable")
 
@@ -162,7 +155,7 @@ class SimNode(Node):
                 response.success, response.message = False, "e-stop is latched"
                 return response
             self.sim.enable(request.data)
-            self.publish_torque()
+            self.torque_state.update(self.sim.enabled)
         response.success, response.message = True, "torque on" if request.data else "torque off"
         return response
 

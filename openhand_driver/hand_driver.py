@@ -39,6 +39,21 @@ TORQUE_QOS = ESTOP_QOS
 """QoS of /hand/torque_enabled (latched: a late subscriber gets the present state)."""
 
 
+class TorqueStatePublisher:
+    """/hand/torque_enabled (std_msgs/Bool, TORQUE_QOS) of a hand node (the driver, the sim):
+    `update` with the torque state on start and after anything that may change it; it publishes
+    only changes."""
+
+    def __init__(self, node: Node) -> None:
+        self._pub = node.create_publisher(Bool, "/hand/torque_enabled", TORQUE_QOS)
+        self._published: bool | None = None
+
+    def update(self, enabled: bool) -> None:
+        if enabled != self._published:
+            self._published = enabled
+            self._pub.publish(Bool(data=enabled))
+
+
 class HandDriverNode(Node):
     """Thin ROS shell around `HandController`."""
 
@@ -60,8 +75,7 @@ class HandDriverNode(Node):
         self.joint_pub = self.create_publisher(JointState, "/hand/joint_states",
                                                qos_profile_sensor_data)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.torque_pub = self.create_publisher(Bool, "/hand/torque_enabled", TORQUE_QOS)
-        self._torque_published: bool | None = None
+        self.torque_state = TorqueStatePublisher(self)
         self.create_subscription(JointState, "/hand/command", self.on_command, COMMAND_QOS)
         self.create_subscription(Bool, "/estop", self.on_estop, ESTOP_QOS)
         self.create_service(SetBool, "/hand/enable", self.on_enable)
@@ -70,18 +84,12 @@ class HandDriverNode(Node):
         self.create_timer(diagnostics_period, self.on_diagnostics)
         if enable_on_start:  # last: nothing after it can fail and leave torque on unattended
             self.get_logger().info(self.hand.enable(True, time.monotonic())[1])
-        self.publish_torque()
+        self.torque_state.update(self.hand.enabled)
         self.get_logger().info(f"hand driver on {self.bus.port_name} at {rate:.0f} Hz")
-
-    def publish_torque(self) -> None:
-        """Publish /hand/torque_enabled if the hand's torque state changed since last time."""
-        if self.hand.enabled != self._torque_published:
-            self._torque_published = self.hand.enabled
-            self.torque_pub.publish(Bool(data=self.hand.enabled))
 
     def on_cycle(self) -> None:
         state = self.hand.cycle(time.monotonic())
-        self.publish_torque()  # the command watchdog may have switched torque off
+        self.torque_state.update(self.hand.enabled)  # the command watchdog may switch it off
         if not state.names:  # no servo answered: silence, so consumers see the states stop
             return
         msg = JointState()
@@ -99,14 +107,14 @@ class HandDriverNode(Node):
 
     def on_estop(self, msg: Bool) -> None:
         self.hand.estop(msg.data)
-        self.publish_torque()
+        self.torque_state.update(self.hand.enabled)
         self.get_logger().warning("e-stop: torque off" if msg.data else
                                   "e-stop released: torque stays off until /hand/enable")
 
     def on_enable(self, request: SetBool.Request, response: SetBool.Response
                   ) -> SetBool.Response:
         response.success, response.message = self.hand.enable(request.data, time.monotonic())
-        self.publish_torque()  # before the reply: a caller that sees success finds the topic set
+        self.torque_state.update(self.hand.enabled)  # published before the reply
         note = f"enable {request.data}: {response.message}"
         if response.success:
             self.get_logger().info(note)
