@@ -5,7 +5,9 @@
 A physics thread advances `HandSim` in ticks of 1 / joint_state_rate s of sim time, publishes
 /clock, /hand/joint_states, /valve/joint_states, /sim/object_pose and the camera (or, in fast
 mode, /object/pose and /object/visible from ground truth), and paces itself to
-`real_time_factor` (0 = as fast as it goes). Topic contract: docs/simulation.md.
+`real_time_factor` (0 = as fast as it goes). Like the hand driver it publishes the latched
+/hand/torque_enabled on start and on every change; releasing /estop leaves torque off until
+/hand/enable. Topic contract: docs/simulation.md.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from std_srvs.srv import SetBool, Trigger
 from mopac_ros.hand_model.model import Randomization
 from mopac_ros.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
+from openhand_driver.hand_driver import TorqueStatePublisher
 from openhand_driver.node_support import declare_config, run
 from openhand_driver.params import param
 
@@ -102,6 +105,7 @@ class SimNode(Node):
                                                QoSProfile(depth=10, reliability=latched.reliability,
                                                           durability=latched.durability))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.torque_state = TorqueStatePublisher(self)
         self.create_subscription(JointState, "/hand/command", self.on_command,
                                  QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(Bool, "/estop", self.on_estop, latched)
@@ -115,6 +119,7 @@ class SimNode(Node):
         self._pose_msg = PoseStamped()
         self._pose_msg.header.frame_id = c.palm_frame
         self._camera_info = self.camera_info()
+        self.torque_state.update(self.sim.enabled)
         self._running = True
         self._thread = threading.Thread(target=self.run_physics, daemon=True)
         self._thread.start()
@@ -140,7 +145,9 @@ class SimNode(Node):
                 self.sim.enable(False)
                 if self.sim.crane:
                     self.sim.crane.abort()
-        self.get_logger().warning("e-stop: torque off" if msg.data else "e-stop released")
+            self.torque_state.update(self.sim.enabled)
+        self.get_logger().warning("e-stop: torque off" if msg.data else
+                                  "e-stop released: torque stays off until /hand/enable")
 
     def on_enable(self, request: SetBool.Request, response: SetBool.Response):
         with self.lock:
@@ -148,6 +155,7 @@ class SimNode(Node):
                 response.success, response.message = False, "e-stop is latched"
                 return response
             self.sim.enable(request.data)
+            self.torque_state.update(self.sim.enabled)
         response.success, response.message = True, "torque on" if request.data else "torque off"
         return response
 
@@ -159,6 +167,9 @@ class SimNode(Node):
                 return response
             if self.estop:
                 response.success, response.message = False, "e-stop is latched"
+                return response
+            if not self.sim.enabled:  # the crane would switch the servos on: the operator's call
+                response.success, response.message = False, "hand torque is off (/hand/enable)"
                 return response
             self.crane_done.clear()
             self.sim.crane.start()
@@ -174,13 +185,17 @@ class SimNode(Node):
 
     # --- physics thread ----------------------------------------------------------------------
     def run_physics(self) -> None:
-        """The physics loop; an error in it is logged and shuts the node down."""
+        """The physics loop; an error in it is logged and shuts the node down. Its end frees
+        the renderers here, on the thread whose GL context they use."""
         try:
             self._physics_loop()
         except Exception as error:
             if self.context.ok():  # not the publish race of a normal shutdown
                 self.get_logger().fatal(f"physics loop failed: {error!r}")
                 self.context.try_shutdown()
+        finally:
+            with self.lock:
+                self.sim.close()
 
     def _physics_loop(self) -> None:
         c = self.config
