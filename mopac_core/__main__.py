@@ -5,26 +5,31 @@ from __future__ import annotations
 import argparse
 import sys
 
-from mopac_core.config import ALGOS, apply_override, preset
+from mopac_core.config import ALGOS, AgentConfig, apply_override, preset
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mopac_core", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 
+    # defaults (None here) are TrainConfig's, so a resume can tell what was asked for
     train = sub.add_parser("train", help="train an agent on a Gymnasium task")
-    train.add_argument("--env", default="InvertedPendulum-v5")
-    train.add_argument("--algo", default="mopac", choices=ALGOS)
-    train.add_argument("--steps", type=int, default=5000, help="total env steps")
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--env", help="Gymnasium id (default InvertedPendulum-v5)")
+    train.add_argument("--algo", choices=ALGOS, help="(default mopac)")
+    train.add_argument("--steps", type=int, help="total env steps (default 5000)")
+    train.add_argument("--seed", type=int, help="(default 0)")
     train.add_argument("--out", default=None, help="run folder (default runs/ENV/ALGO/seedS)")
-    train.add_argument("--eval-episodes", type=int, default=5)
-    train.add_argument("--threads", type=int, default=1, help="torch threads")
+    train.add_argument("--eval-episodes", type=int, help="(default 5)")
+    train.add_argument("--threads", type=int, help="torch threads (default 1)")
     train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override an agent setting, e.g. --set updates_per_step=10 "
                             "--set mpr.num_samples=50 (repeatable)")
     train.add_argument("--resume", default=None, metavar="DIR",
-                       help="continue the run in DIR (to --steps total if given)")
+                       help="continue the run in DIR (to --steps total if given; --threads may "
+                            "change too; any other option given must match the checkpoint)")
+    train.add_argument("--keep-checkpoint-settings", action="store_true",
+                       help="with --resume: continue with the checkpoint's settings where the "
+                            "options given differ (instead of refusing)")
 
     plot = sub.add_parser("plot", help="learning curves of run folders as a PNG")
     plot.add_argument("runs", nargs="+", help="run folders, or folders containing runs")
@@ -46,21 +51,34 @@ def main(argv: list[str] | None = None) -> int:
         print(plot_runs(args.runs, args.out, args.metric))
         return 0
 
+    from mopac_core.checkpoint import CheckpointError
     from mopac_core.trainer import TrainConfig, Trainer
 
+    for assignment in args.set:  # an unknown setting fails here, before anything is loaded
+        try:
+            apply_override(AgentConfig(), assignment)
+        except KeyError as err:
+            raise SystemExit(f"--set {err.args[0]}") from None
+    given = {k: getattr(args, k) for k in ("env", "algo", "seed", "eval_episodes", "threads")
+             if getattr(args, k) is not None}
+    if args.keep_checkpoint_settings and not args.resume:
+        parser.error("--keep-checkpoint-settings applies to --resume only")
     if args.resume:
-        steps = args.steps if "--steps" in (argv or sys.argv) else None
-        trainer = Trainer.resume(args.resume, steps)
+        if args.out:
+            parser.error("--out with --resume: a resumed run continues in its own folder")
+        try:
+            trainer = Trainer.resume(args.resume, args.steps, settings=given,
+                                     overrides=args.set,
+                                     keep_settings=args.keep_checkpoint_settings)
+        except CheckpointError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     else:
-        out = args.out or f"runs/{args.env}/{args.algo}/seed{args.seed}"
-        cfg = TrainConfig(env=args.env, algo=args.algo, steps=args.steps, seed=args.seed,
-                          out=out, eval_episodes=args.eval_episodes, threads=args.threads)
-        agent_cfg = preset(args.env, args.algo)
+        cfg = TrainConfig(**given, **({} if args.steps is None else {"steps": args.steps}))
+        cfg.out = args.out or f"runs/{cfg.env}/{cfg.algo}/seed{cfg.seed}"
+        agent_cfg = preset(cfg.env, cfg.algo)
         for assignment in args.set:
-            try:
-                apply_override(agent_cfg, assignment)
-            except KeyError as err:
-                raise SystemExit(f"--set {err.args[0]}") from None
+            apply_override(agent_cfg, assignment)
         trainer = Trainer(cfg, agent_cfg)
     print(f"training {trainer.cfg.algo} on {trainer.cfg.env} for {trainer.cfg.steps} steps "
           f"-> {trainer.out}", flush=True)

@@ -74,15 +74,15 @@ class ReplayBuffer:
         return self.batch(self._slots(np.arange(self.size)))
 
     def state_dict(self) -> dict:
-        """The stored transitions oldest first (they load into slots 0..size-1)."""
+        """The stored transitions oldest first, as tensors (they load into slots 0..size-1)."""
         order = self._slots(np.arange(self.size))
         return {"size": self.size, "pos": self.size % self.capacity,
-                **{f: getattr(self, f)[order] for f in self.FIELDS}}
+                **{f: torch.from_numpy(getattr(self, f)[order]) for f in self.FIELDS}}
 
     def load_state_dict(self, state: dict) -> None:
         self.size, self.pos = int(state["size"]), int(state["pos"])
         for f in self.FIELDS:
-            getattr(self, f)[: self.size] = state[f]
+            getattr(self, f)[: self.size] = state[f].numpy()
 
 
 def sample_mixed(env_buffer: ReplayBuffer, model_buffer: ReplayBuffer, batch_size: int,

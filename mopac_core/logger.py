@@ -6,6 +6,7 @@ Metric names (CSV columns) follow the paper's symbols; all are defined in docs/m
 from __future__ import annotations
 
 import csv
+import os
 import sys
 from pathlib import Path
 from typing import TextIO
@@ -19,24 +20,23 @@ COLUMNS = (
 
 
 class CSVLogger:
-    """Appends rows with fixed COLUMNS to `path`; missing values are left empty."""
+    """Appends rows with fixed COLUMNS to `path`; missing values are left empty.
 
-    def __init__(self, path: Path, resume_at_step: int | None = None):
+    `keep_rows` None starts a new log (header only); n continues a resumed run's log: its first
+    n rows, those logged before the checkpoint, are kept and any later ones dropped."""
+
+    def __init__(self, path: Path, keep_rows: int | None = None):
         self.path = Path(path)
-        if resume_at_step is not None and self.path.exists():
-            self._truncate_after(resume_at_step)
-        elif not self.path.exists() or resume_at_step is None:
-            with self.path.open("w", newline="") as f:
-                csv.writer(f).writerow(COLUMNS)
-
-    def _truncate_after(self, env_steps: int) -> None:
-        """Drop rows logged after the checkpoint we resume from."""
-        with self.path.open(newline="") as f:
-            rows = list(csv.DictReader(f))
-        with self.path.open("w", newline="") as f:
-            writer = csv.DictWriter(f, COLUMNS)
+        rows: list[dict[str, str]] = []
+        if keep_rows is not None and self.path.exists():
+            with self.path.open(newline="") as f:
+                rows = list(csv.DictReader(f))[:keep_rows]
+        tmp = self.path.with_suffix(".tmp")
+        with tmp.open("w", newline="") as f:
+            writer = csv.DictWriter(f, COLUMNS, extrasaction="ignore")
             writer.writeheader()
-            writer.writerows(r for r in rows if int(r["env_steps"]) <= env_steps)
+            writer.writerows(rows)
+        os.replace(tmp, self.path)  # a crash while rewriting loses no row
 
     def log(self, row: dict[str, float]) -> None:
         with self.path.open("a", newline="") as f:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,7 @@ import torch
 
 from mopac_core import checkpoint
 from mopac_core.agents import Agent, make_agent
-from mopac_core.config import AgentConfig, from_dict, preset, to_dict
+from mopac_core.config import AgentConfig, apply_override, from_dict, preset, to_dict
 from mopac_core.envs import env_state, make_env, restore_env_state
 from mopac_core.logger import CSVLogger, progress_line
 from mopac_core.termination import termination_fn
@@ -60,6 +61,7 @@ class Trainer:
         self.metrics: dict[str, float] = {}
         self.wall_offset, self.started = 0.0, time.monotonic()
         self.logger: CSVLogger | None = None
+        self.log_rows = 0  # rows in progress.csv
 
     # -- loop -------------------------------------------------------------------------------
     def run(self) -> dict[str, float]:
@@ -118,6 +120,7 @@ class Trainer:
         if hasattr(self.agent, "model_buffer"):
             row["buffer/model"] = len(self.agent.model_buffer)
         self.logger.log(row)
+        self.log_rows += 1
         if not self.quiet:
             progress_line(row, self.cfg.steps)
         self.save()
@@ -129,32 +132,55 @@ class Trainer:
         return checkpoint.save(self.out, {
             "train_config": dataclasses.asdict(self.cfg), "agent_config": to_dict(self.agent_cfg),
             "agent": self.agent.state_dict(),
-            "trainer": {"obs": self.obs, "env": env_state(self.env),
-                        "eval_env_rng": self.eval_env.unwrapped.np_random.bit_generator.state,
-                        "episode_return": self.episode_return,
-                        "episode_returns": self.episode_returns, "episodes": self.episodes,
-                        "metrics": self.metrics, "wall": wall}})
+            "trainer": checkpoint.to_tensors({
+                "obs": self.obs, "env": env_state(self.env),
+                "eval_env_rng": self.eval_env.unwrapped.np_random.bit_generator.state,
+                "episode_return": self.episode_return, "episode_returns": self.episode_returns,
+                "episodes": self.episodes, "metrics": self.metrics, "wall": wall,
+                "log_rows": self.log_rows})})
 
     @classmethod
-    def resume(cls, run_dir: str | Path, steps: int | None = None, quiet: bool = False
-               ) -> Trainer:
-        """A trainer continuing the run in `run_dir` (optionally to a new total of `steps`)."""
+    def resume(cls, run_dir: str | Path, steps: int | None = None, quiet: bool = False,
+               settings: Mapping[str, Any] | None = None, overrides: Sequence[str] = (),
+               keep_settings: bool = False) -> Trainer:
+        """A trainer continuing the run in `run_dir` (optionally to a new total of `steps`).
+
+        `settings` (TrainConfig fields but steps and out) and `overrides` (`key=value` agent
+        settings) are what the caller asked for: `threads` is taken, any other that differs
+        from the checkpoint's raises CheckpointError naming it, unless `keep_settings` (the
+        checkpoint's are used). CheckpointError too for a file that is not a trainer
+        checkpoint."""
         bundle = checkpoint.load(run_dir)
+        if "train_config" not in bundle:
+            raise checkpoint.CheckpointError(
+                f"{run_dir}: not a `python -m mopac_core train` checkpoint (no train_config)")
         cfg = TrainConfig(**bundle["train_config"])
+        agent_cfg = from_dict(bundle["agent_config"])
+        asked = dict(settings or {})
+        cfg.threads = asked.pop("threads", cfg.threads)  # how to run, not what: may change
+        if overrides:
+            changed = from_dict(bundle["agent_config"])
+            for assignment in overrides:
+                apply_override(changed, assignment)
+            asked["agent"] = to_dict(changed)
+        ignored = checkpoint.require_same(
+            run_dir, {**bundle["train_config"], "agent": to_dict(agent_cfg)}, asked,
+            keep_settings, "--keep-checkpoint-settings")
+        if ignored and not quiet:
+            print(f"keeping the checkpoint's settings: {'; '.join(ignored)}", flush=True)
         cfg.out = str(run_dir)
         if steps is not None:
             cfg.steps = steps
-        trainer = cls(cfg, from_dict(bundle["agent_config"]), quiet)
+        trainer = cls(cfg, agent_cfg, quiet)
         trainer.agent.load_state_dict(bundle["agent"])
-        state = bundle["trainer"]
+        state = checkpoint.to_numpy(bundle["trainer"])
         trainer.obs = state["obs"]
         restore_env_state(trainer.env, state["env"])
         trainer.eval_env.unwrapped.np_random.bit_generator.state = state["eval_env_rng"]
         trainer.episode_return, trainer.episodes = state["episode_return"], state["episodes"]
         trainer.episode_returns, trainer.metrics = state["episode_returns"], state["metrics"]
-        trainer.wall_offset = state["wall"]
-        trainer.logger = CSVLogger(trainer.out / "progress.csv",
-                                   resume_at_step=trainer.agent.env_steps)
+        trainer.wall_offset, trainer.log_rows = state["wall"], state["log_rows"]
+        trainer.logger = CSVLogger(trainer.out / "progress.csv", keep_rows=trainer.log_rows)
         return trainer
 
     def _write_config(self) -> None:

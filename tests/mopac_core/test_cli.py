@@ -1,4 +1,5 @@
-"""Smoke test of the command line: a tiny train, a resume and a plot write their files."""
+"""Smoke test of the command line: a tiny train, a resume and a plot write their files; a resume
+with other settings or a damaged checkpoint is refused in one line."""
 
 import csv
 import json
@@ -8,11 +9,11 @@ import sys
 import matplotlib.image
 
 
-def _run(*args: str) -> str:
+def _run(*args: str, code: int = 0) -> subprocess.CompletedProcess:
     out = subprocess.run([sys.executable, "-m", "mopac_core", *args], capture_output=True,
                          text=True, timeout=600)
-    assert out.returncode == 0, out.stderr
-    return out.stdout
+    assert out.returncode == code, out.stderr
+    return out
 
 
 TINY = ["--set", "random_steps=50", "--set", "epoch_length=50", "--set", "model_train_freq=50",
@@ -24,12 +25,35 @@ TINY = ["--set", "random_steps=50", "--set", "epoch_length=50", "--set", "model_
 def test_train_resume_and_plot(tmp_path):
     run = tmp_path / "run"
     stdout = _run("train", "--env", "InvertedPendulum-v5", "--algo", "mopac", "--steps", "100",
-                  "--out", str(run), *TINY)
+                  "--out", str(run), *TINY).stdout
     assert "epoch   2 | steps 100/100" in stdout
     assert (run / "checkpoint.pt").stat().st_size > 0
     assert json.loads((run / "config.json").read_text())["agent"]["mpr"]["num_samples"] == 4
 
-    _run("train", "--resume", str(run), "--steps", "150")
+    # a resume asking for another task, algorithm or setting is refused, naming each
+    before = (run / "checkpoint.pt").read_bytes(), (run / "progress.csv").read_text()
+    refused = _run("train", "--resume", str(run), "--steps", "150", "--env", "Hopper-v5",
+                   "--algo", "sac", "--set", "mpr.num_samples=50", "--set", "model.max_epochs=2",
+                   code=2).stderr
+    assert refused.count("\n") == 1 and "Traceback" not in refused
+    assert "env: checkpoint 'InvertedPendulum-v5', requested 'Hopper-v5'" in refused
+    assert "algo: checkpoint 'mopac', requested 'sac'" in refused
+    assert "agent.mpr.num_samples: checkpoint 4, requested 50" in refused
+    assert "max_epochs" not in refused and "--keep-checkpoint-settings" in refused
+    assert before == ((run / "checkpoint.pt").read_bytes(), (run / "progress.csv").read_text())
+
+    # a damaged checkpoint: one line naming the file and what is wrong
+    (run / "checkpoint.pt").write_bytes(before[0][: len(before[0]) // 2])
+    damaged = _run("train", "--resume", str(run), code=2).stderr
+    assert damaged == f"error: {run / 'checkpoint.pt'}: truncated or corrupt checkpoint " \
+                      "(File is not a zip file)\n"
+    (run / "checkpoint.pt").write_bytes(before[0])
+
+    # asked for: the checkpoint's settings win; steps and threads may change
+    stdout = _run("train", "--resume", str(run), "--steps", "150", "--algo", "sac", "--threads",
+                  "2", "--keep-checkpoint-settings").stdout
+    assert "keeping the checkpoint's settings: algo: checkpoint 'mopac', requested 'sac'" in stdout
+    assert "training mopac on InvertedPendulum-v5 for 150 steps" in stdout
     with (run / "progress.csv").open() as f:
         rows = list(csv.DictReader(f))
     assert [int(r["env_steps"]) for r in rows] == [50, 100, 150]
