@@ -12,6 +12,7 @@ On start it resumes from `run_dir`'s checkpoint if there is one (or warm-starts 
 
 from __future__ import annotations
 
+import sys
 import uuid
 from dataclasses import dataclass
 
@@ -137,7 +138,12 @@ class LearnerNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args)
-    node = LearnerNode()
+    try:
+        node = LearnerNode()
+    except ValueError as err:  # e.g. a corrupt checkpoint, or one made with other settings
+        print(f"mopac_learner: {err}", file=sys.stderr)
+        rclpy.try_shutdown()
+        raise SystemExit(1) from None
     executor = BackgroundExecutor(node, inline=[node.acting])
     node.get_logger().info("ready: acting on /mopac/observation")
     code = 0

@@ -70,6 +70,13 @@ class LearnerConfig:
     """`done` becomes true after this many logged evaluations; 0 = never"""
     threads: int = 1
     """torch intra-op threads"""
+    keep_checkpoint_settings: bool = False
+    """on resuming (run_dir or init_from): continue with the checkpoint's task, algo, seed, sizes,
+    overrides and learn_from_evaluation where these differ; false: refuse to start"""
+
+
+RESUME_TAKES = ("run_dir", "epochs", "threads", "keep_checkpoint_settings")
+"""LearnerConfig fields a resume takes from the request: how to run, not what is learned"""
 
 
 def task_dims(task: str) -> tuple[int, int]:
@@ -87,7 +94,9 @@ class Learner:
     """Agent + run folder. See the module docstring for the threading contract."""
 
     def __init__(self, cfg: LearnerConfig, agent_cfg: AgentConfig | None = None,
-                 quiet: bool = False):
+                 quiet: bool = False, keep_rows: int | None = None):
+        """A new learner in `cfg.run_dir`; `keep_rows`: continue that folder's progress.csv
+        after its first `keep_rows` rows (a resume) instead of starting a new one."""
         self.cfg, self.quiet = cfg, quiet
         torch.set_num_threads(cfg.threads)
         if agent_cfg is None:
@@ -111,7 +120,7 @@ class Learner:
         self._train_returns: list[float] = []
         self._eval_returns: list[float] = []
         self._wall_offset, self._started = 0.0, time.monotonic()
-        self.logger = CSVLogger(self.run_dir / "progress.csv")
+        self.logger = CSVLogger(self.run_dir / "progress.csv", keep_rows)
         (self.run_dir / "config.json").write_text(json.dumps(
             {"train": {"env": cfg.task, "algo": cfg.algo, "seed": cfg.seed, "source": "learner"},
              "learner": dataclasses.asdict(cfg), "agent": to_dict(agent_cfg)}, indent=2))
@@ -223,7 +232,9 @@ class Learner:
         """One CSV row and progress line per block of consecutive evaluation episodes."""
         wall = self._wall_offset + time.monotonic() - self._started
         agent = self.agent
-        row = {**self.metrics, "env_steps": agent.env_steps, "epoch": agent.epoch,
+        # the epoch is the env node's (its training episodes, then this evaluation block), not
+        # env_steps // epoch_length: steps without an action in time are not learned from
+        row = {**self.metrics, "env_steps": agent.env_steps, "epoch": self.evaluations + 1,
                "eval/return": float(np.mean(self._eval_returns)),
                "eval/return_std": float(np.std(self._eval_returns)),
                "train/episodes": len(self._train_returns),
@@ -254,15 +265,31 @@ class Learner:
                             "wall": wall}})
 
     @classmethod
-    def resume(cls, source: str | Path, quiet: bool = False, **changes: Any) -> Learner:
-        """The learner saved in the run folder `source`, to continue there; `changes` replace
-        config fields (e.g. `run_dir=` to continue an offline-trained learner in a new folder,
-        `epochs=`)."""
+    def resume(cls, source: str | Path, quiet: bool = False,
+               requested: LearnerConfig | None = None, **changes: Any) -> Learner:
+        """The learner saved in the run folder `source`, to continue there or in `run_dir`.
+
+        `requested`: the config the caller asked for (the learner node's parameters). Its
+        RESUME_TAKES fields are taken (run_dir: an offline-trained learner can continue in a new
+        folder); any other that differs from the checkpoint's raises CheckpointError naming it,
+        unless its `keep_checkpoint_settings` (the checkpoint's are kept). `changes` replace
+        config fields as they are (e.g. `epochs=`). CheckpointError for a file that is not a
+        learner checkpoint."""
         bundle = checkpoint.load(source)
         if "learner_config" not in bundle:
-            raise ValueError(f"{source}: not a learner checkpoint (no learner_config)")
-        cfg = LearnerConfig(**{**bundle["learner_config"], "run_dir": str(source), **changes})
-        learner = cls(cfg, from_dict(bundle["agent_config"]), quiet)
+            raise checkpoint.CheckpointError(
+                f"{source}: not a learner checkpoint (no learner_config)")
+        saved = bundle["learner_config"]
+        if requested is not None:
+            ignored = _settings_differences(source, saved, requested)
+            if ignored:
+                log.warning("%s: keeping the checkpoint's settings: %s", source,
+                            "; ".join(ignored))
+            changes = {**{f: getattr(requested, f) for f in RESUME_TAKES}, **changes}
+        cfg = LearnerConfig(**{**saved, "run_dir": str(source), **changes})
+        in_place = Path(cfg.run_dir).resolve() == Path(source).resolve()
+        learner = cls(cfg, from_dict(bundle["agent_config"]), quiet,
+                      keep_rows=bundle["learner"]["evaluations"] if in_place else None)
         learner.agent.load_state_dict(bundle["agent"])
         state = bundle["learner"]
         learner.metrics, learner.evaluations = state["metrics"], state["evaluations"]
@@ -270,11 +297,29 @@ class Learner:
         learner._train_returns, learner._eval_returns = (state["train_returns"],
                                                          state["eval_returns"])
         learner.rejected, learner._wall_offset = state["rejected"], state["wall"]
-        learner.logger = CSVLogger(learner.run_dir / "progress.csv",
-                                   resume_at_step=learner.agent.env_steps)
         learner._actor = learner.agent.actor()
         return learner
 
     @staticmethod
     def has_checkpoint(run_dir: str | Path) -> bool:
         return (Path(run_dir) / checkpoint.FILENAME).exists()
+
+
+def _settings_differences(source: str | Path, saved: dict[str, Any],
+                          requested: LearnerConfig) -> list[str]:
+    """How `requested` differs from the checkpoint's learner config `saved` in what is learned
+    (CheckpointError unless `requested.keep_checkpoint_settings`). Overrides compare by the
+    settings they make on the checkpoint's preset, so `x=4` equals `x=4.0`; a size of 0 means
+    the task's and so matches any."""
+    def agent(overrides: list[str]) -> dict[str, Any]:
+        cfg = preset(saved["task"], saved["algo"])
+        for assignment in overrides:
+            apply_override(cfg, assignment)
+        return to_dict(cfg)
+
+    asked = {k: v for k, v in dataclasses.asdict(requested).items()
+             if k not in (*RESUME_TAKES, "overrides") and not (k.endswith("_dim") and v == 0)}
+    return checkpoint.require_same(
+        source, {**saved, "agent": agent(saved["overrides"])},
+        {**asked, "agent": agent(requested.overrides)}, requested.keep_checkpoint_settings,
+        "-p keep_checkpoint_settings:=true")

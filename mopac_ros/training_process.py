@@ -40,11 +40,11 @@ def _status(learner: Learner) -> dict[str, Any]:
 
 def _open_learner(cfg: LearnerConfig, init_from: str) -> tuple[Learner, str]:
     if Learner.has_checkpoint(cfg.run_dir):
-        learner = Learner.resume(cfg.run_dir, epochs=cfg.epochs)
+        learner = Learner.resume(cfg.run_dir, requested=cfg)
         return learner, (f"resumed from {cfg.run_dir}: {learner.agent.env_steps} env steps, "
                          f"{learner.evaluations} evaluations")
     if init_from:
-        learner = Learner.resume(init_from, run_dir=cfg.run_dir, epochs=cfg.epochs)
+        learner = Learner.resume(init_from, requested=cfg)
         return learner, f"warm-started from {init_from}: {learner.agent.env_steps} env steps"
     return Learner(cfg), f"new {cfg.algo} learner for {cfg.task} in {cfg.run_dir}"
 
@@ -63,7 +63,11 @@ def _serve(conn, cfg_fields: dict[str, Any], init_from: str, niceness: int, plot
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     if niceness:
         os.nice(niceness)
-    learner, text = _open_learner(LearnerConfig(**cfg_fields), init_from)
+    try:
+        learner, text = _open_learner(LearnerConfig(**cfg_fields), init_from)
+    except ValueError as err:  # a bad or mismatched checkpoint, an unknown algo: say why
+        conn.send(("error", str(err)))
+        return
     agent = learner.agent
     conn.send(("ready", {"log": text, "obs_dim": learner.cfg.obs_dim,
                          "act_dim": learner.cfg.act_dim, "agent_config": learner.agent_cfg,
@@ -121,7 +125,10 @@ class TrainingProcess:
         if not self._conn.poll(start_timeout):
             self.process.kill()
             raise RuntimeError(f"training process did not start within {start_timeout:.0f} s")
-        _kind, ready = self._conn.recv()
+        kind, ready = self._conn.recv()
+        if kind == "error":
+            self.process.join(60)
+            raise ValueError(ready)
         self.log(ready["log"])
         self.obs_dim, self.act_dim = ready["obs_dim"], ready["act_dim"]
         self.agent_cfg = ready["agent_config"]

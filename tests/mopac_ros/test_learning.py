@@ -1,26 +1,38 @@
-"""The ROS-free learner core: validation, episode bookkeeping, acting while training, resume."""
+"""The ROS-free learner core: validation, episode bookkeeping, acting while training, resume
+(keeping the log, refusing other settings), and the training process's start-up errors."""
 
+import csv
+import dataclasses
 import threading
 
 import numpy as np
 import pytest
 
+from mopac_core.checkpoint import CheckpointError
 from mopac_core.envs import make_env
+from mopac_core.plot import load_curve, plot_runs
 from mopac_ros.learning import Learner, LearnerConfig
+from mopac_ros.training_process import TrainingProcess
 
 TASK = "InvertedPendulum-v5"
 
 
+TINY = ["random_steps=50", "epoch_length=50", "model_train_freq=50", "rollout_start_states=64",
+        "model.max_epochs=2", "mpr.num_samples=4"]
+
+
+def _config(tmp_path, algo="sac", **kw) -> LearnerConfig:
+    return LearnerConfig(**{"algo": algo, "task": TASK, "run_dir": str(tmp_path / "run"),
+                            "overrides": TINY, **kw})
+
+
 def _learner(tmp_path, algo="sac", **kw) -> Learner:
-    cfg = LearnerConfig(algo=algo, task=TASK, run_dir=str(tmp_path / "run"),
-                        overrides=["random_steps=50", "epoch_length=50", "model_train_freq=50",
-                                   "rollout_start_states=64", "model.max_epochs=2",
-                                   "mpr.num_samples=4"], **kw)
-    return Learner(cfg, quiet=True)
+    return Learner(_config(tmp_path, algo, **kw), quiet=True)
 
 
 def _feed(learner: Learner, steps: int, seed: int = 0, evaluation: bool = False,
-          episode0: int = 0) -> None:
+          episode0: int = 0, invalid: int = 0) -> None:
+    """`steps` transitions of the task, the first `invalid` marked as having had no action."""
     env = make_env(TASK)
     obs, _ = env.reset(seed=seed)
     episode = episode0
@@ -30,7 +42,8 @@ def _feed(learner: Learner, steps: int, seed: int = 0, evaluation: bool = False,
         assert learner.observe({"obs": obs, "action": act, "reward": rew, "next_obs": nxt,
                                 "terminated": float(term), "truncated": float(trunc),
                                 "step": step, "episode": episode,
-                                "evaluation": float(evaluation), "valid": 1.0})
+                                "evaluation": float(evaluation),
+                                "valid": float(step >= invalid)})
         obs = nxt
         if term or trunc:
             obs, _ = env.reset()
@@ -106,3 +119,93 @@ def test_resume_continues_with_identical_state(tmp_path):
     np.testing.assert_array_equal(resumed.act(obs, True), learner.act(obs, True))
     moved = Learner.resume(tmp_path / "run", quiet=True, run_dir=str(tmp_path / "next"))
     assert moved.run_dir == tmp_path / "next" and moved.agent.env_steps == 67
+
+
+def _rows(run) -> list[dict]:
+    with (run / "progress.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def _epoch(learner: Learner, index: int, invalid: int = 0) -> None:
+    """One epoch as the env node sends it: 50 training steps (the first `invalid` without an
+    action), then an evaluation block, logged when the next training step or `finish` comes."""
+    _feed(learner, 50, seed=index, episode0=100 * index, invalid=invalid)
+    learner.train()
+    _feed(learner, 30, seed=1000 + index, evaluation=True, episode0=100 * index + 50)
+    learner.ingest()
+
+
+def test_the_epoch_logged_counts_evaluations_when_steps_had_no_action(tmp_path):
+    learner = _learner(tmp_path)
+    for index, invalid in enumerate((0, 4, 4)):
+        _epoch(learner, index, invalid)
+    learner.finish()
+    rows = _rows(tmp_path / "run")
+    assert [int(r["env_steps"]) for r in rows] == [50, 96, 142]  # 96 // 50 = 1 again
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3]
+
+
+def test_three_resumes_keep_every_row_of_the_log_and_the_curve(tmp_path):
+    run = tmp_path / "run"
+    cfg = _config(tmp_path)
+    learner = Learner(cfg, quiet=True)
+    _epoch(learner, 0)
+    learner.finish()  # stopped: epoch 1 logged, saved
+    for index in (1, 2):  # restarted twice, one epoch each
+        learner = Learner.resume(run, quiet=True, requested=cfg)
+        _epoch(learner, index)
+        learner.finish()
+    assert [int(r["epoch"]) for r in _rows(run)] == [1, 2, 3]
+    learner = Learner.resume(run, quiet=True, requested=cfg)
+    _epoch(learner, 3)
+    learner.save()
+    _feed(learner, 1, seed=9, episode0=900)
+    learner.ingest()  # epoch 4's row is logged, then the learner is killed before saving
+    assert [int(r["epoch"]) for r in _rows(run)] == [1, 2, 3, 4]
+    learner = Learner.resume(run, quiet=True, requested=cfg)  # third resume
+    learner.finish()  # logs epoch 4 again from the checkpoint's evaluation returns
+    rows = _rows(run)
+    assert [int(r["epoch"]) for r in rows] == [1, 2, 3, 4], "the killed run's row is replaced"
+    assert [int(r["env_steps"]) for r in rows] == [50, 100, 150, 200]
+    steps, _returns = load_curve(run)
+    assert list(steps) == [50, 100, 150, 200]  # what the learning curve plots
+    assert plot_runs([run], run / "learning_curve.png").stat().st_size > 0
+
+
+def test_a_resume_with_other_settings_is_refused_unless_asked(tmp_path):
+    learner = _learner(tmp_path)
+    _feed(learner, 60)
+    learner.train()
+    learner.save()
+    other = _config(tmp_path, algo="mbpo", task="InvertedDoublePendulum-v5", seed=4,
+                    overrides=[*TINY, "mpr.num_samples=8", "model.max_epochs=2.0"])
+    with pytest.raises(CheckpointError) as refused:
+        Learner.resume(tmp_path / "run", quiet=True, requested=other)
+    message = str(refused.value)
+    for difference in ("algo: checkpoint 'sac', requested 'mbpo'",
+                       "task: checkpoint 'InvertedPendulum-v5', requested "
+                       "'InvertedDoublePendulum-v5'", "seed: checkpoint 0, requested 4",
+                       "agent.mpr.num_samples: checkpoint 4, requested 8"):
+        assert difference in message
+    assert "max_epochs" not in message and "keep_checkpoint_settings:=true" in message
+    # how to run may change: a new epochs target, threads
+    same = Learner.resume(tmp_path / "run", quiet=True,
+                          requested=_config(tmp_path, epochs=7, threads=2))
+    assert (same.cfg.epochs, same.cfg.threads, same.agent.env_steps) == (7, 2, 60)
+    kept = Learner.resume(tmp_path / "run", quiet=True, requested=dataclasses.replace(
+        other, keep_checkpoint_settings=True))
+    assert (kept.cfg.algo, kept.cfg.task, kept.agent_cfg.mpr.num_samples) == (
+        "sac", TASK, 4)
+    assert kept.agent.env_steps == 60
+
+
+def test_the_training_process_reports_a_bad_checkpoint_in_one_message(tmp_path):
+    learner = _learner(tmp_path)
+    _feed(learner, 10)
+    path = learner.save()
+    path.write_bytes(path.read_bytes()[:100])
+    logged: list[str] = []
+    with pytest.raises(ValueError) as failed:
+        TrainingProcess(_config(tmp_path), niceness=0, plot=False, log=logged.append)
+    assert str(failed.value).startswith(f"{path}: truncated or corrupt checkpoint")
+    assert not logged
