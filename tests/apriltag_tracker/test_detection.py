@@ -143,36 +143,59 @@ def test_bad_configuration_is_refused():
 
 
 DELETE_DETECTORS = """
-import sys
-
-import pupil_apriltags
-
 from apriltag_tracker.detector import SafeDetector
 from apriltag_tracker.synthetic import look_at_pose, pinhole_calibration, render_tag
 
 frame = render_tag(pinhole_calibration(), look_at_pose(0.4), 0, 0.04)
-detector_class = SafeDetector if sys.argv[1] == "safe" else pupil_apriltags.Detector
 for _ in range(5):
-    detector = detector_class(families="tag36h11", quad_decimate=2.0, quad_sigma=0.8)
+    detector = SafeDetector(families="tag36h11", quad_decimate=2.0, quad_sigma=0.8)
     assert len(detector.detect(frame)) == 1
     del detector
 print("deleted cleanly")
 """
 
 
-@pytest.mark.parametrize(("detector", "crashes"), [("pupil", True), ("safe", False)])
-def test_detectors_are_deleted_without_a_crash(detector, crashes):
+def test_detectors_are_deleted_without_a_crash():
     # pupil-apriltags frees a detector's tag families before the detector, which then reads
-    # them: this suite crashed now and then in Detector.__del__. With MALLOC_PERTURB_ glibc
-    # overwrites freed memory, so that order crashes here every time; SafeDetector's (used by
-    # TagDetector) must not.
-    result = subprocess.run([sys.executable, "-c", DELETE_DETECTORS, detector],
-                            capture_output=True, text=True, timeout=120,
-                            cwd=Path(__file__).parents[2],
+    # them (this suite crashed now and then in Detector.__del__). Whether that use after free
+    # crashes is chance, so only what this project guarantees is tested: SafeDetector (used by
+    # TagDetector) deletes cleanly, even with glibc overwriting freed memory (MALLOC_PERTURB_).
+    result = subprocess.run([sys.executable, "-c", DELETE_DETECTORS], capture_output=True,
+                            text=True, timeout=120, cwd=Path(__file__).parents[2],
                             env={**os.environ, "MALLOC_PERTURB_": "165"})
-    assert (result.returncode != 0) == crashes, result.stderr
-    assert ("deleted cleanly" in result.stdout) != crashes
+    assert result.returncode == 0, result.stderr
+    assert "deleted cleanly" in result.stdout
     assert isinstance(TagDetector(DetectorConfig())._detector, SafeDetector)
+
+
+class _DestroyRecorder:
+    """The detector's real C library, noting each `*_destroy` function called, in order."""
+
+    def __init__(self, lib):
+        self._lib, self.calls = lib, []
+
+    def __getattr__(self, name):
+        function = getattr(self._lib, name)
+        if not name.endswith("_destroy"):
+            return function
+        recorder = self
+
+        class Call:
+            def __setattr__(self, attr, value):  # restype: set it on the real function
+                setattr(function, attr, value)
+
+            def __call__(self, *args):
+                recorder.calls.append(name)
+                return function(*args)
+
+        return Call()
+
+
+def test_the_safe_detector_frees_the_detector_before_its_families():
+    detector = SafeDetector(families="tag36h11")
+    detector.libc = recorder = _DestroyRecorder(detector.libc)
+    del detector
+    assert recorder.calls == ["apriltag_detector_destroy", "tag36h11_destroy"]
 
 
 def test_annotated_image_shows_the_outline():

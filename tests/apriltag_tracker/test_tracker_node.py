@@ -1,5 +1,6 @@
 """The tracker node over real DDS: topic input, an own video-file source, camera loss."""
 
+import contextlib
 from pathlib import Path
 
 import cv2
@@ -205,12 +206,15 @@ def tracked_fraction(ros_domain_id: int, fastdds_profile: str | None, count: int
         with publisher:
             wait_until(lambda: publisher.proc.poll() is not None, 60, 0.1, "the publisher")
         assert publisher.proc.returncode == 0, publisher.output()
+        # the last frame's pose may still be on its way (or that frame was lost: then go on)
+        with contextlib.suppress(TimeoutError):
+            wait_until(lambda: poses and poses[-1].header.stamp.sec == count, 10, 0.05)
         assert tracker.alive()
     return len({p.header.stamp.sec for p in poses}) / count
 
 
 def test_shared_memory_profile_delivers_best_effort_frames(ros_domain_id):
-    # The default transports lose many ~1 MB best-effort samples between processes; the
-    # shipped Fast DDS profile (a shared-memory segment for whole images) loses next to none.
+    # The default transports lose many ~1 MB best-effort samples between processes (how many
+    # depends on the machine's load, so that is not asserted); the shipped Fast DDS profile (a
+    # shared-memory segment for whole images) loses next to none.
     assert tracked_fraction(ros_domain_id, str(FASTDDS_PROFILE)) >= 0.95
-    assert tracked_fraction(ros_domain_id, None) < 0.9  # the same domain, one run after the other
