@@ -17,8 +17,10 @@ def _saved_learner(run) -> None:
 
 
 def _exit(node: NodeProcess) -> tuple[int, str]:
-    wait_until(lambda: not node.alive(), 120, what=f"the learner to exit\n{node.output()}")
-    return node.stop(), node.output()
+    """(exit code, output) of a node expected to exit by itself; stopped if it does not."""
+    with node:
+        wait_until(lambda: not node.alive(), 120, what="the learner to exit")
+    return node.proc.returncode, node.output()
 
 
 def test_a_checkpoint_made_with_other_settings_stops_the_node_in_one_line(ros_domain_id,
