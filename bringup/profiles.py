@@ -24,12 +24,14 @@ import os
 import re
 import time
 from dataclasses import dataclass, field, replace
+from functools import cache
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 CONFIG_DIR = Path(__file__).parent / "config"
+NODE_PARAMETERS_FILE = Path(__file__).parent / "node_parameters.yaml"
 REPO_DIR = Path(__file__).resolve().parent.parent
 """`${repo}`: the folder holding the project's packages (the repository root of a checkout; of
 an installed wheel, site-packages, where the packages' config files are installed too)."""
@@ -131,17 +133,23 @@ def load_profile(path: str | Path, overrides: list[str] = (), run_dir: str | Non
     """
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as e:
         raise ProfileError(f"cannot read profile {path}: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise ProfileError(f"{path}: not a text (UTF-8 YAML) file") from None
     except yaml.YAMLError as e:
-        raise ProfileError(f"{path}: not valid YAML: {e}") from None
+        raise ProfileError(f"{path}: not valid YAML: {' '.join(str(e).split())}") from None
     profile = parse_profile(data, default_name=path.stem, where=str(path))
     for item in overrides:
         profile = apply_override(profile, item)
     if run_dir is not None:
         profile.run_dir = run_dir
-    return resolve(profile, stamp or time.strftime("%Y%m%d-%H%M%S"))
+    profile = resolve(profile, stamp or time.strftime("%Y%m%d-%H%M%S"))
+    for node in profile.nodes:  # every value must make a params file, before anything starts
+        if node.ros:
+            ros_parameters(profile, node)
+    return profile
 
 
 def parse_profile(data: Any, default_name: str = "profile", where: str = "profile") -> Profile:
@@ -153,6 +161,8 @@ def parse_profile(data: Any, default_name: str = "profile", where: str = "profil
     if not isinstance(nodes_data, list) or not nodes_data:
         raise ProfileError(f"{where}: `nodes` must be a non-empty list")
     nodes = [_parse_node(item, f"{where}: nodes[{i}]") for i, item in enumerate(nodes_data)]
+    for n in nodes:
+        check_parameters(n, flatten(n.parameters), f"{where}: node {n.name}")
     seen: set[str] = set()
     for n in nodes:
         if n.name in seen:
@@ -268,9 +278,29 @@ def apply_override(profile: Profile, item: str) -> Profile:
     node = profile.node(node_name)
     if not node.ros:
         raise ProfileError(f"--set {item!r}: {node_name} is not a ROS node; it has no parameters")
+    check_parameters(node, [param], f"--set {item!r}")
     parameters = {**flatten(node.parameters), param: value}  # replaces a nested spelling too
     nodes = [replace(n, parameters=parameters) if n is node else n for n in profile.nodes]
     return replace(profile, nodes=nodes)
+
+
+@cache
+def declared_parameters() -> dict[str, frozenset[str]]:
+    """{module: the names of the ROS parameters it declares} of the project's nodes
+    (NODE_PARAMETERS_FILE)."""
+    data = yaml.safe_load(NODE_PARAMETERS_FILE.read_text(encoding="utf-8"))
+    return {module: frozenset(names) for module, names in data.items()}
+
+
+def check_parameters(node: NodeSpec, names: Any, where: str) -> None:
+    """Raise ProfileError, listing the valid names, if one of `names` is not a parameter the
+    node's module declares (a ROS node ignores one it does not declare). Modules other than the
+    project's nodes (not in NODE_PARAMETERS_FILE) are not checked."""
+    declared = declared_parameters().get(node.module)
+    unknown = sorted(set(names) - declared) if declared is not None else []
+    if unknown:
+        raise ProfileError(f"{where}: {node.module} has no parameter {', '.join(unknown)}; "
+                           f"its parameters: {', '.join(sorted(declared))}")
 
 
 def flatten(params: dict[str, Any], prefix: str = "") -> dict[str, Any]:

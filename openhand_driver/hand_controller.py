@@ -16,6 +16,8 @@ from openhand_driver import control_table as ct
 from openhand_driver.bus import DynamixelBus, Health, Reading, ServoSetup
 from openhand_driver.faults import Fault, FaultKind
 from openhand_driver.motors import (
+    MAX_BUS_WATCHDOG,
+    MAX_CURRENT_LIMIT,
     Motor,
     amps_to_current_units,
     clip_goals,
@@ -29,16 +31,18 @@ from openhand_driver.report import ERROR, OK, WARN, StatusReport
 class HandConfig:
     """Behaviour of the hand driver (the motor table is passed separately)."""
 
-    current_limit: float = param(0.92, "A; Current Limit register (0.4 of the 2.3 A stall)")
-    overload_current: float = param(0.8, "A; |current| above this counts as overload")
+    current_limit: float = param(0.92, "A; Current Limit register (0.4 of the 2.3 A stall)",
+                                 low=0.0, high=MAX_CURRENT_LIMIT)
+    overload_current: float = param(0.8, "A; |current| above this counts as overload",
+                                    low=0.0, high=MAX_CURRENT_LIMIT)
     overload_time: float = param(0.3, "s of overload before the goal is re-targeted to the "
-                                      "present position")
+                                      "present position", low=0.0)
     command_timeout: float = param(1.0, "s after the last command before timeout_action "
                                         "(armed by the first command after enabling)")
     timeout_action: str = param("hold", "on command timeout: hold (goal := present position) "
                                         "or torque_off")
     bus_watchdog: float = param(0.5, "s; servos stop by themselves when the bus goes quiet "
-                                     "this long (0 = off)")
+                                     "this long (0 = off)", low=0.0, high=MAX_BUS_WATCHDOG)
     health_period: float = param(1.0, "s between reads of error status, voltage, temperature")
 
     def __post_init__(self) -> None:

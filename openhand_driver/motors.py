@@ -14,6 +14,7 @@ real one unclipped.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -24,6 +25,10 @@ RAD_PER_COUNT = 2.0 * math.pi / COUNTS_PER_REV
 RAD_S_PER_VELOCITY_UNIT = 0.229 * 2.0 * math.pi / 60.0
 AMP_PER_CURRENT_UNIT = 0.00269
 TORQUE_CONSTANT = 4.1 / 2.3  # N·m/A: XM430-W350 stall torque over stall current at 12 V
+MAX_CURRENT_LIMIT = 1193 * AMP_PER_CURRENT_UNIT  # A: the XM430's Current Limit register range
+WATCHDOG_UNIT = 0.020  # s per Bus Watchdog register unit
+MAX_BUS_WATCHDOG = 127 * WATCHDOG_UNIT  # s: the register's largest value (a signed byte)
+MAX_SERVO_ID = 252  # 253 is reserved, 254 is the broadcast ID
 
 JOINT_NAMES = ("twist", "pair", "finger", "thumb")
 DEFAULT_IDS = {"twist": 13, "pair": 12, "finger": 11, "thumb": 10}
@@ -47,6 +52,9 @@ class Motor:
     upper: float = math.inf  # rad
 
     def __post_init__(self) -> None:
+        if not 0 <= self.servo_id <= MAX_SERVO_ID:
+            raise ValueError(f"{self.name}: servo ID must be 0..{MAX_SERVO_ID}, "
+                             f"not {self.servo_id}")
         if self.direction not in (1, -1):
             raise ValueError(f"{self.name}: direction must be 1 or -1, not {self.direction}")
         if not self.lower < self.upper:
@@ -75,6 +83,15 @@ class Motor:
         limits (a servo resting just outside them would refuse it)."""
         low, high = self.count_limits()
         return max(low, min(high, counts))
+
+
+def check_unique_ids(ids: Sequence[int]) -> None:
+    """Raise ValueError if a servo ID is given to more than one joint of a bus: both would
+    answer as one servo and take each other's goals."""
+    twice = sorted(i for i, n in Counter(ids).items() if n > 1)
+    if twice:
+        raise ValueError(f"servo ID(s) {', '.join(map(str, twice))} given to more than one "
+                         f"joint (IDs {', '.join(map(str, ids))}); every joint needs its own")
 
 
 def amps_to_current_units(amps: float) -> int:

@@ -23,8 +23,8 @@ from rclpy.signals import SignalHandlerOptions
 from openhand_driver.bus import DynamixelBus
 from openhand_driver.emulated_bus import EmulatedBus
 from openhand_driver.executor import PoolExecutor
-from openhand_driver.motors import Motor
-from openhand_driver.params import field_docs
+from openhand_driver.motors import Motor, check_unique_ids
+from openhand_driver.params import check_ranges, field_docs
 from openhand_driver.report import StatusReport
 
 EMULATED = "emulated"
@@ -51,6 +51,7 @@ def declare_config(node: Node, cls: type[T], prefix: str = "") -> T:
 
     Floats accept integers (`-p dt:=1`); list fields are typed by their element annotation
     (`list[float]` -> double array, `list[str]` -> string array) so an empty default works.
+    A value outside its field's `param` range raises ValueError (`params.check_ranges`).
     """
     docs = field_docs(cls)
     values: dict[str, Any] = {}
@@ -65,7 +66,9 @@ def declare_config(node: Node, cls: type[T], prefix: str = "") -> T:
             values[f.name] = list(default) if value is None else list(value)
         else:
             values[f.name] = declare(node, name, default, docs.get(f.name, ""))
-    return cls(**values)
+    config = cls(**values)
+    check_ranges(config, prefix)
+    return config
 
 
 def declare_motor(node: Node, default: Motor) -> Motor:
@@ -86,7 +89,9 @@ def declare_motor(node: Node, default: Motor) -> Motor:
 def open_bus(node: Node, ids: list[int]) -> tuple[DynamixelBus, EmulatedBus | None]:
     """Parameters `port`, `baud`, `latency_timer` and `retries`; opens the bus (with port
     `emulated`, on an emulated bus of servos `ids` started in a thread). Returns the open bus
-    and the emulator or None. Raises OSError or ValueError for a port that will not open."""
+    and the emulator or None. Raises OSError or ValueError for a port that will not open, and
+    ValueError, before opening anything, for an ID given to two joints."""
+    check_unique_ids(ids)
     port = declare(node, "port", "/dev/ttyUSB0",
                    f"serial device or pty path of the Dynamixel bus, or '{EMULATED}'")
     baud = declare(node, "baud", 1_000_000, "bus baud rate (bps)")

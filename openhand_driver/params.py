@@ -1,7 +1,10 @@
-"""Config dataclass fields that carry their own description (shown as the ROS parameter's).
+"""Config dataclass fields that carry their own description (shown as the ROS parameter's) and
+optionally their valid range.
 
 A field's description is its `param(default, doc)` metadata or, for a plain field, the string
-literal right below it (an attribute docstring, which Python does not keep at runtime).
+literal right below it (an attribute docstring, which Python does not keep at runtime). A range,
+`param(default, doc, low=..., high=...)`, is checked by `check_ranges` (node_support.declare_config
+does, for every node's parameters).
 """
 
 from __future__ import annotations
@@ -10,15 +13,31 @@ import ast
 import dataclasses
 import inspect
 import itertools
+import math
 import textwrap
 from dataclasses import field
 from functools import cache
 from typing import Any
 
 
-def param(default: Any, doc: str) -> Any:
-    """A dataclass field with a default and a one-line description (units first)."""
-    return field(default=default, metadata={"doc": doc})
+def param(default: Any, doc: str, low: float | None = None, high: float | None = None) -> Any:
+    """A dataclass field with a default, a one-line description (units first) and optionally
+    the inclusive range [low, high] of its values (in the field's units)."""
+    return field(default=default, metadata={"doc": doc, "low": low, "high": high})
+
+
+def check_ranges(config: Any, prefix: str = "") -> None:
+    """Raise ValueError, naming the parameter `prefix + field`, its range and its description,
+    for a field of the dataclass instance `config` outside its `param` range."""
+    for f in dataclasses.fields(config):
+        low, high = f.metadata.get("low"), f.metadata.get("high")
+        if low is None and high is None:
+            continue
+        low, high = -math.inf if low is None else low, math.inf if high is None else high
+        value = getattr(config, f.name)
+        if not low <= value <= high:
+            raise ValueError(f"parameter {prefix}{f.name} must be within {low:g} to {high:g}, "
+                             f"not {value:g} ({f.metadata['doc']})")
 
 
 @cache

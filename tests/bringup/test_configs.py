@@ -3,9 +3,17 @@
 from __future__ import annotations
 
 import pytest
+import yaml
 
 from bringup.__main__ import module_exists
-from bringup.profiles import CONFIG_DIR, PROFILES, SHUTDOWN_ORDER, load_profile
+from bringup.profiles import (
+    CONFIG_DIR,
+    PROFILES,
+    SHUTDOWN_ORDER,
+    declared_parameters,
+    flatten,
+    load_profile,
+)
 
 # Node modules being written at the same time as bringup (issue 7). Remove a name once its
 # module exists: from then on a typo in a profile fails this test.
@@ -43,3 +51,15 @@ def test_shipped_profiles_are_the_designed_graphs(tmp_path):
         assert p.node("env").role == "controller" and p.nodes[-1].name == "env"
         assert p.node("learner").parameters["run_dir"] == str(tmp_path)
     assert {n.name for n in real.nodes if n.role == "actuator"} == {"hand_driver", "crane"}
+
+
+@pytest.mark.parametrize("name", PROFILES)
+def test_every_parameter_of_a_shipped_profile_is_declared_by_its_node(name):
+    """Read from the file itself, not through load_profile (which refuses unknown names)."""
+    data = yaml.safe_load((CONFIG_DIR / f"{name}.yaml").read_text())
+    for node in data["nodes"]:
+        if not node.get("ros", "module" in node):
+            continue
+        declared = declared_parameters()[node["module"]]  # every ROS node is a project node
+        unknown = set(flatten(node.get("parameters") or {})) - declared
+        assert not unknown, f"{name}: {node['name']} has no parameter(s) {sorted(unknown)}"

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
 from bringup.profiles import (
+    CONFIG_DIR,
     ProfileError,
     apply_override,
     load_profile,
@@ -134,6 +137,53 @@ def test_unknown_variable_and_unreadable_file(tmp_path):
     bad.write_text("nodes: [")
     with pytest.raises(ProfileError, match="not valid YAML"):
         load_profile(bad)
+
+
+@pytest.mark.parametrize("item, unknown", [
+    ("learner.epoch=1", "mopac_ros.learner has no parameter epoch; its parameters: act_dim,"),
+    ("hand_driver.current_limt=0.5", "has no parameter current_limt; its parameters: baud, "
+                                     "bus_watchdog, command_timeout, current_limit,"),
+    ("hand_driver.twist.idd=3", "has no parameter twist.idd;"),
+])
+def test_set_of_a_parameter_the_node_does_not_declare_is_refused(item, unknown):
+    with pytest.raises(ProfileError, match=f"--set '{item}': .*{unknown}"):
+        load_profile(CONFIG_DIR / "real.yaml", [item])
+    load_profile(CONFIG_DIR / "real.yaml", ["hand_driver.twist.id=3"])  # a declared one is fine
+
+
+def test_profile_file_parameters_are_checked_too_but_not_those_of_own_modules(tmp_path):
+    typo = {"nodes": [{"name": "hand", "module": "openhand_driver.hand_driver",
+                       "role": "actuator", "parameters": {"bus_watchdg": 1.0}}]}
+    with pytest.raises(ProfileError, match=r"node hand: .* no parameter bus_watchdg"):
+        parse_profile(typo)
+    own = parse_profile(profile_of())  # pkg.a: not a node of this project, nothing to check
+    assert apply_override(own, "a.anything=1").node("a").parameters == {"anything": 1}
+
+
+def test_binary_file_and_mixed_list_are_profile_errors(tmp_path):
+    binary = tmp_path / "p.yaml"
+    binary.write_bytes(bytes(range(256)))
+    with pytest.raises(ProfileError, match="not a text"):
+        load_profile(binary)
+    with pytest.raises(ProfileError, match="not a mix"):
+        load_profile(CONFIG_DIR / "sim.yaml", ["learner.overrides=[1, a]"], str(tmp_path))
+
+
+@pytest.mark.parametrize("args", [
+    ["sim", "--set", "learner.epoch=1"],
+    ["sim", "--set", "learner.overrides=[1, a]"],
+    ["--config", "BINARY"],
+])
+def test_bad_configuration_exits_2_with_one_line(args, tmp_path):
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(bytes(range(256)))
+    result = subprocess.run(
+        [sys.executable, "-m", "bringup", *[str(binary) if a == "BINARY" else a for a in args],
+         "--run-dir", str(tmp_path / "run")], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert result.stderr.startswith("bringup: error: ") and result.stderr.count("\n") == 1, \
+        result.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def test_run_dir_stamp_and_profile_substitution(tmp_path, monkeypatch):

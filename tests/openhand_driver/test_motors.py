@@ -13,6 +13,7 @@ from openhand_driver.motors import (
     JOINT_NAMES,
     Motor,
     amps_to_current_units,
+    check_unique_ids,
     clip_goals,
     default_hand,
 )
@@ -108,3 +109,12 @@ def test_bad_motor_tables_are_refused():
         Motor("twist", 13, direction=2)
     with pytest.raises(ValueError, match="not below"):
         Motor("twist", 13, lower=1.0, upper=0.5)
+
+
+def test_servo_ids_must_be_unicast_and_unique_on_a_bus():
+    with pytest.raises(ValueError, match=r"servo ID must be 0\.\.252, not 254"):
+        Motor("twist", 254)
+    check_unique_ids([13, 12, 11, 10])
+    with pytest.raises(ValueError, match=r"servo ID\(s\) 11, 12 given to more than one joint "
+                                         r"\(IDs 12, 11, 12, 11\)"):
+        check_unique_ids([12, 11, 12, 11])
