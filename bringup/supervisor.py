@@ -8,16 +8,25 @@ stage in `SHUTDOWN_ORDER` (profiles.py): SIGINT to the stage's processes, then S
 their stop timeout (the node's `stop_timeout`, else the profile's `shutdown_timeout`; a stage
 waits for its slowest), then SIGKILL after as long again; the next stage starts when the stage
 is gone. A second Ctrl-C/SIGTERM hurries the current stage to its next signal.
+
+No node outlives the supervisor: each is started with the Linux parent-death signal
+(prctl(PR_SET_PDEATHSIG, SIGTERM), set in the child between fork and exec), so when the
+supervisor dies, even by SIGKILL, every node gets the SIGTERM it already handles (actuators torque
+off, the learner saves, the recorder closes its MCAP file). The kernel sends it when the *thread*
+that forked the child ends, so nodes are only started from the main thread, which lives as long
+as the supervisor. A node started by hand has no such parent and is not affected.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
@@ -29,6 +38,9 @@ from bringup.profiles import NodeSpec, Profile, params_document
 POLL = 0.05  # s between checks of the processes and of received signals
 KILL_WAIT = 5.0  # s to wait for a process after SIGKILL
 ESCALATION = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+PARENT_DEATH_SIGNAL = signal.SIGTERM
+_prctl = ctypes.CDLL(None, use_errno=True).prctl if sys.platform == "linux" else None
 
 
 @dataclass
@@ -159,6 +171,9 @@ class Supervisor:
             self.say(f"profile {self.profile.name}: {len(self.procs)} processes, ROS_DOMAIN_ID "
                      f"{domain if domain is not None else os.environ.get('ROS_DOMAIN_ID', '0')}, "
                      f"discovery {self.profile.discovery_range}, run folder {self.run_dir}")
+            if _prctl is None:
+                self.say(f"WARNING: no parent-death signal on {sys.platform}: if bringup is "
+                         "killed, its nodes keep running")
             for proc in self.procs:
                 if self._signals or self._check() or not self._start(proc):
                     break
@@ -178,6 +193,9 @@ class Supervisor:
 
     def _start(self, proc: Process) -> bool:
         """Start one node; False if that ends the graph (a critical node that cannot start)."""
+        if threading.current_thread() is not threading.main_thread():
+            raise RuntimeError("nodes are started from the main thread: the parent-death signal "
+                               "fires when the thread that forked a node ends")
         spec = proc.spec
         cmd = self.command(spec)
         proc.log = (self.run_dir / "logs" / f"{spec.name}.log").open("a", encoding="utf-8")
@@ -185,8 +203,9 @@ class Supervisor:
         try:
             proc.popen = subprocess.Popen(cmd, env=self.environment(spec), stdin=subprocess.DEVNULL,
                                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                          start_new_session=True)
-        except OSError as e:
+                                          start_new_session=True,
+                                          preexec_fn=_die_with_parent(os.getpid()))
+        except (OSError, subprocess.SubprocessError) as e:  # the latter: from preexec_fn
             proc.start_error = str(e)
             self._report(f"cannot start {spec.name}: {e}", fatal=spec.critical)
             return not spec.critical
@@ -288,6 +307,27 @@ class Supervisor:
         self.say(f"run folder: {self.run_dir}")
         with self._lock:
             self._log.close()
+
+
+def _die_with_parent(parent: int) -> Callable[[], None] | None:
+    """A preexec_fn (run in the child between fork and exec) that makes the kernel send the
+    child PARENT_DEATH_SIGNAL when the supervisor dies; None where Linux's prctl is missing.
+
+    It only calls prctl, getppid and kill (no imports, no locks: other threads of the
+    supervisor may hold those at the fork). If the supervisor died before prctl took effect,
+    the child is reparented already and signals itself.
+    """
+    if _prctl is None:
+        return None
+
+    def preexec() -> None:
+        if _prctl(PR_SET_PDEATHSIG, ctypes.c_ulong(PARENT_DEATH_SIGNAL), ctypes.c_ulong(0),
+                  ctypes.c_ulong(0), ctypes.c_ulong(0)) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_PDEATHSIG) failed")
+        if os.getppid() != parent:
+            os.kill(os.getpid(), PARENT_DEATH_SIGNAL)
+
+    return preexec
 
 
 def _signal_group(pgid: int, sig: int) -> bool:
