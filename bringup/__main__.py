@@ -33,6 +33,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="override a node's ROS parameter (value read as YAML), or a "
                              "setting: ros_domain_id, discovery_range, use_sim_time, run_dir, "
                              "shutdown_timeout; may be repeated")
+    parser.add_argument("--domain", type=int, metavar="ID",
+                        help="ROS_DOMAIN_ID of the graph (same as --set ros_domain_id=ID)")
     parser.add_argument("--run-dir", metavar="DIR",
                         help="run folder (default from the profile, runs/PROFILE-STAMP)")
     parser.add_argument("--dry-run", action="store_true",
@@ -42,8 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.profile is None and args.config is None:
         parser.error("give a profile (sim, real, offline) or --config FILE")
     try:
-        profile = load_profile(args.config or config_path(args.profile), args.overrides,
-                               args.run_dir)
+        domain = [] if args.domain is None else [f"ros_domain_id={args.domain}"]
+        profile = load_profile(args.config or config_path(args.profile),
+                               [*args.overrides, *domain], args.run_dir)
     except ProfileError as e:
         print(f"bringup: error: {e}", file=sys.stderr)
         return 2

@@ -15,6 +15,11 @@ supervisor dies, even by SIGKILL, every node gets the SIGTERM it already handles
 off, the learner saves, the recorder closes its MCAP file). The kernel sends it when the *thread*
 that forked the child ends, so nodes are only started from the main thread, which lives as long
 as the supervisor. A node started by hand has no such parent and is not affected.
+
+Network: every node gets the graph's ROS_DOMAIN_ID, chosen explicitly and printed; a graph does
+not start on a domain where an env node, a hand driver or a sim already runs (`domain_check`).
+With LOCALHOST discovery the nodes get the Fast DDS profile config/fastdds_localhost.xml (UDP on
+127.0.0.1 and shared memory only), unless the user gives a profiles file of their own.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ from typing import IO
 
 import yaml
 
-from bringup.profiles import NodeSpec, Profile, params_document
+from bringup.profiles import CONFIG_DIR, NodeSpec, Profile, params_document
 
 POLL = 0.05  # s between checks of the processes and of received signals
 KILL_WAIT = 5.0  # s to wait for a process after SIGKILL
@@ -41,6 +46,13 @@ ESCALATION = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 PARENT_DEATH_SIGNAL = signal.SIGTERM
 _prctl = ctypes.CDLL(None, use_errno=True).prctl if sys.platform == "linux" else None
+LOCALHOST_PROFILE = CONFIG_DIR / "fastdds_localhost.xml"
+PROFILES_FILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE",  # read by Fast DDS 2 (Jazzy)
+                           "FASTDDS_DEFAULT_PROFILES_FILE")  # by Fast DDS 3
+EXCLUSIVE_NODES = ("mopac_env", "hand_driver", "sim")
+"""ROS node names of which a domain may hold one graph's only: the env commands the hand, the
+driver (or the sim standing in for it) obeys whoever publishes /hand/command"""
+DOMAIN_CHECK_WAIT = 5.0  # s for discovery to show the nodes already on the domain
 
 
 @dataclass
@@ -125,18 +137,68 @@ class Supervisor:
             cmd += ["--ros-args", "--params-file", str(self.params_file(spec))]
         return cmd
 
-    def environment(self, spec: NodeSpec) -> dict[str, str]:
-        """os.environ, then the profile's ROS settings and env, then the node's env."""
+    def domain(self) -> tuple[int, str]:
+        """The graph's ROS domain and where it comes from: the profile (or --domain / --set
+        ros_domain_id), else the environment's ROS_DOMAIN_ID, else ROS's default 0."""
+        if self.profile.ros_domain_id is not None:
+            return self.profile.ros_domain_id, "the profile's ros_domain_id"
+        text = os.environ.get("ROS_DOMAIN_ID", "")
+        if not text:
+            return 0, "ROS's default: neither the profile nor ROS_DOMAIN_ID sets one"
+        if not text.isdigit() or not 0 <= int(text) <= 232:
+            raise ValueError(f"ROS_DOMAIN_ID={text!r} of the environment is not 0..232")
+        return int(text), "the environment's ROS_DOMAIN_ID"
+
+    def user_profiles_file(self, spec: NodeSpec | None = None) -> str:
+        """The Fast DDS profiles file the user gave (environment, profile or node env), or ''."""
+        env = {**os.environ, **self.profile.env, **(spec.env if spec else {})}
+        return next((env[v] for v in PROFILES_FILE_VARIABLES if env.get(v)), "")
+
+    def environment(self, spec: NodeSpec | None = None) -> dict[str, str]:
+        """os.environ, then the profile's ROS settings and env, then the node's env (None: the
+        environment of the graph's own ROS queries). With LOCALHOST discovery and no profiles
+        file of the user's, the loopback-only Fast DDS profile, which decides discovery itself
+        (the rmw's LOCALHOST mode would add a wildcard locator)."""
         env = dict(os.environ)
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = self.profile.discovery_range
-        if self.profile.ros_domain_id is not None:
-            env["ROS_DOMAIN_ID"] = str(self.profile.ros_domain_id)
+        env["ROS_DOMAIN_ID"] = str(self.domain()[0])
         env["PYTHONUNBUFFERED"] = "1"  # lines arrive as they are printed
         env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "1")  # line-buffered ROS logging
         env.setdefault("ROS_LOG_DIR", str(self.run_dir / "logs" / "ros"))
         env.update(self.profile.env)
-        env.update(spec.env)
+        env.update(spec.env if spec else {})
+        if self.profile.discovery_range == "LOCALHOST" and not self.user_profiles_file(spec):
+            env.update(dict.fromkeys(PROFILES_FILE_VARIABLES, str(LOCALHOST_PROFILE)))
+            env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
         return env
+
+    def occupied(self) -> list[str]:
+        """EXCLUSIVE_NODES already on the graph's domain (`python -m bringup.domain_check`, with
+        the environment the nodes get); [] for a graph without ROS nodes."""
+        if not any(spec.ros for spec in self.profile.nodes):
+            return []
+        result = subprocess.run(
+            [self.python, "-m", "bringup.domain_check", "--wait", str(DOMAIN_CHECK_WAIT),
+             *EXCLUSIVE_NODES], env=self.environment(), capture_output=True, text=True,
+            timeout=DOMAIN_CHECK_WAIT + 60, check=False)
+        if result.returncode not in (0, 1):
+            raise RuntimeError(f"the domain check failed (exit {result.returncode}): "
+                               f"{result.stderr.strip()[-500:]}")
+        return result.stdout.split()
+
+    def network_notes(self) -> list[str]:
+        """What the graph exposes to the network, for the start of the run."""
+        user_file = self.user_profiles_file()
+        if self.profile.discovery_range == "SUBNET":
+            return ["WARNING: discovery SUBNET: DDS here has no authentication or encryption; "
+                    "any host of the subnet can read every topic and command the hand "
+                    "(docs/hardware.md, Network exposure)"]
+        if self.profile.discovery_range != "LOCALHOST":
+            return []
+        if user_file:
+            return [f"Fast DDS profiles file {user_file} (yours): bringup's loopback-only "
+                    f"{LOCALHOST_PROFILE.name} is not applied"]
+        return [f"transport: UDP on 127.0.0.1 and shared memory only ({LOCALHOST_PROFILE})"]
 
     # ---- output ---------------------------------------------------------------------------
     def say(self, text: str) -> None:
@@ -161,16 +223,28 @@ class Supervisor:
 
     # ---- running --------------------------------------------------------------------------
     def run(self) -> int:
-        """Start the graph, supervise it, shut it down in order; 0, or 1 if a critical node
-        failed (or the exit_when node exited non-zero)."""
+        """Start the graph, supervise it, shut it down in order; 0, 1 if a critical node
+        failed (or the exit_when node exited non-zero), 2 if its domain is taken."""
+        try:
+            domain, source = self.domain()
+        except ValueError as e:
+            print(f"bringup: error: {e}", file=sys.stderr)
+            return 2
         self.prepare()
+        self.say(f"profile {self.profile.name}: {len(self.procs)} processes, ROS_DOMAIN_ID "
+                 f"{domain} ({source}), discovery {self.profile.discovery_range}, run folder "
+                 f"{self.run_dir}")
+        for note in self.network_notes():
+            self.say(note)
+        others = self.occupied()
+        if others:
+            self._refuse(f"ROS domain {domain} already has {', '.join(others)}: another graph "
+                         "runs there, and two graphs on one domain command each other's hand; "
+                         "stop it or choose another domain (--domain N)")
+            return 2
         old = {s: signal.signal(s, self._on_signal)
                for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
         try:
-            domain = self.profile.ros_domain_id
-            self.say(f"profile {self.profile.name}: {len(self.procs)} processes, ROS_DOMAIN_ID "
-                     f"{domain if domain is not None else os.environ.get('ROS_DOMAIN_ID', '0')}, "
-                     f"discovery {self.profile.discovery_range}, run folder {self.run_dir}")
             if _prctl is None:
                 self.say(f"WARNING: no parent-death signal on {sys.platform}: if bringup is "
                          "killed, its nodes keep running")
@@ -187,6 +261,13 @@ class Supervisor:
                 signal.signal(s, handler)
         self._summary()
         return 1 if self._failed else 0
+
+    def _refuse(self, text: str) -> None:
+        """Not starting at all: `bringup: error: text` on stderr and in logs/bringup.log."""
+        print(f"bringup: error: {text}", file=sys.stderr)
+        with self._lock:
+            self._log.write(f"{time.strftime('%H:%M:%S')} error: {text}\n")
+            self._log.close()
 
     def _on_signal(self, signum: int, frame: object) -> None:
         self._signals.append(signum)  # the main loop acts on it

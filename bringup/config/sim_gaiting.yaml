@@ -14,8 +14,11 @@ exit_when: {node: learner, exits: true}
 env:
   # Whole camera images over shared memory, so best-effort frames are not lost in fragments
   # (docs/calibration.md, "Image transport"): needed from 640x480 (--set sim.image_width=640
-  # --set sim.image_height=480), harmless at 320x240. ${repo}: wherever bringup starts.
-  FASTRTPS_DEFAULT_PROFILES_FILE: ${repo}/apriltag_tracker/config/fastdds_large_images.xml
+  # --set sim.image_height=480), harmless at 320x240; and, as bringup's own fastdds_localhost.xml,
+  # UDP on 127.0.0.1 only, the file deciding discovery (SYSTEM_DEFAULT). ${repo}: wherever
+  # bringup starts.
+  FASTRTPS_DEFAULT_PROFILES_FILE: ${repo}/bringup/config/fastdds_localhost_large_images.xml
+  ROS_AUTOMATIC_DISCOVERY_RANGE: SYSTEM_DEFAULT
 
 # Start order: the sim and the tracker first, the recorder before the loop's nodes so it logs
 # from the first step, the env last (it starts the control loop).

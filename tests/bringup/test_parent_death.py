@@ -11,13 +11,14 @@ from pathlib import Path
 
 import pytest
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray
 
 from bringup.profiles import CONFIG_DIR
 from openhand_driver.emulated_bus import EmulatedBus
 from openhand_driver.motors import default_hand
 from tests.bringup.conftest import _alive
 from tests.openhand_driver.emulation import LATENCY_MS
-from tests.ros_helpers import wait_until
+from tests.ros_helpers import RosProbe, wait_until
 
 EXIT_DEADLINE = 120.0  # s for every node to finish its shutdown path (the learner saves)
 pytestmark = pytest.mark.timeout(900)
@@ -64,7 +65,17 @@ def test_killed_supervisor_stops_the_sim_graph_learner_saves_recorder_closes(bri
     assert counts.get("/mopac/transition", 0) >= 50, counts  # at least the first episode
 
 
-def test_killed_supervisor_leaves_the_hand_torque_off(bringup, tmp_path):
+def recorded(diagnostics: list, topic: str) -> int:
+    """Messages of `topic` the recorder reports in its latest /diagnostics, else 0."""
+    for msg in reversed(diagnostics):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if topic in values:
+                return int(values[topic])
+    return 0
+
+
+def test_killed_supervisor_leaves_the_hand_torque_off(bringup, tmp_path, ros_domain_id):
     ids = [m.servo_id for m in default_hand()]
     profile = tmp_path / "hand.yaml"
     profile.write_text(yaml.safe_dump({"profile": "hand", "nodes": [
@@ -77,7 +88,10 @@ def test_killed_supervisor_leaves_the_hand_torque_off(bringup, tmp_path):
         b = bringup(config=profile)
         wait_until(lambda: all(bus.servo(i).torque_on for i in ids), 60,
                    what=f"torque on (enable_on_start)\n{b.output()}")
-        wait_until(lambda: "recording /hand/joint_states" in b.output(), 60, what=b.output())
+        with RosProbe(ros_domain_id) as probe:
+            diagnostics = probe.collect("/diagnostics", DiagnosticArray)
+            wait_until(lambda: recorded(diagnostics, "/hand/joint_states"), 60,
+                       what=f"the recorder's first joint states\n{b.output()}")
         kill_supervisor_and_wait_for_the_nodes(b)
         # the emulator thread may still be taking in the driver's last packets
         wait_until(lambda: not any(bus.servo(i).torque_on for i in ids), 10, what="torque off")

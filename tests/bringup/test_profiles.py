@@ -242,7 +242,9 @@ def test_commands_and_environment_of_the_children(tmp_path, monkeypatch):
     assert s.command(hand) == ["/py", "-m", "tests.bringup.graph_node", "--ros-args",
                                "--params-file", str(tmp_path / "params" / "hand.yaml")]
     env = s.environment(hand)
-    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"  # the profile's, not the shell's
+    # the profile's LOCALHOST, not the shell's SUBNET: made by bringup's Fast DDS profile
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"].endswith("bringup/config/fastdds_localhost.xml")
     assert env["ROS_DOMAIN_ID"] == "17" and env["BRINGUP_TEST_NODE"] == "hand"
     assert env["PYTHONUNBUFFERED"] == "1"
     assert Path(env["ROS_LOG_DIR"]) == tmp_path / "logs" / "ros"
