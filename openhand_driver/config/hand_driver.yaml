@@ -10,12 +10,12 @@ hand_driver:
     enable_on_start: true
     retries: 2
     diagnostics_period: 0.5
-    current_limit: 0.92       # 0.4 of stall current
-    overload_current: 0.8
+    current_limit: 0.92       # 0.4 of stall current; 0..3.209 (the register's 1193 units)
+    overload_current: 0.8     # 0..3.209
     overload_time: 0.3
     command_timeout: 1.0
     timeout_action: hold      # or torque_off
-    bus_watchdog: 0.5
+    bus_watchdog: 0.5         # 0..2.54 (the register's 127 x 20 ms); 0 = off
     health_period: 1.0
     # The lab's ranges in the sim's convention: 0 = open, positive closes; twist 0 = mid-travel.
     twist:  {id: 13, direction: 1,  zero_offset: 2026, lower: -1.0983, upper: 1.0999}
