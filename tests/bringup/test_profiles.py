@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
 from bringup.profiles import (
+    CONFIG_DIR,
     ProfileError,
     apply_override,
     load_profile,
@@ -136,6 +139,53 @@ def test_unknown_variable_and_unreadable_file(tmp_path):
         load_profile(bad)
 
 
+@pytest.mark.parametrize("item, unknown", [
+    ("learner.epoch=1", "mopac_ros.learner has no parameter epoch; its parameters: act_dim,"),
+    ("hand_driver.current_limt=0.5", "has no parameter current_limt; its parameters: baud, "
+                                     "bus_watchdog, command_timeout, current_limit,"),
+    ("hand_driver.twist.idd=3", "has no parameter twist.idd;"),
+])
+def test_set_of_a_parameter_the_node_does_not_declare_is_refused(item, unknown):
+    with pytest.raises(ProfileError, match=f"--set '{item}': .*{unknown}"):
+        load_profile(CONFIG_DIR / "real.yaml", [item])
+    load_profile(CONFIG_DIR / "real.yaml", ["hand_driver.twist.id=3"])  # a declared one is fine
+
+
+def test_profile_file_parameters_are_checked_too_but_not_those_of_own_modules(tmp_path):
+    typo = {"nodes": [{"name": "hand", "module": "openhand_driver.hand_driver",
+                       "role": "actuator", "parameters": {"bus_watchdg": 1.0}}]}
+    with pytest.raises(ProfileError, match=r"node hand: .* no parameter bus_watchdg"):
+        parse_profile(typo)
+    own = parse_profile(profile_of())  # pkg.a: not a node of this project, nothing to check
+    assert apply_override(own, "a.anything=1").node("a").parameters == {"anything": 1}
+
+
+def test_binary_file_and_mixed_list_are_profile_errors(tmp_path):
+    binary = tmp_path / "p.yaml"
+    binary.write_bytes(bytes(range(256)))
+    with pytest.raises(ProfileError, match="not a text"):
+        load_profile(binary)
+    with pytest.raises(ProfileError, match="not a mix"):
+        load_profile(CONFIG_DIR / "sim.yaml", ["learner.overrides=[1, a]"], str(tmp_path))
+
+
+@pytest.mark.parametrize("args", [
+    ["sim", "--set", "learner.epoch=1"],
+    ["sim", "--set", "learner.overrides=[1, a]"],
+    ["--config", "BINARY"],
+])
+def test_bad_configuration_exits_2_with_one_line(args, tmp_path):
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(bytes(range(256)))
+    result = subprocess.run(
+        [sys.executable, "-m", "bringup", *[str(binary) if a == "BINARY" else a for a in args],
+         "--run-dir", str(tmp_path / "run")], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result.stdout + result.stderr
+    assert result.stderr.startswith("bringup: error: ") and result.stderr.count("\n") == 1, \
+        result.stderr
+    assert not (tmp_path / "run").exists()
+
+
 def test_run_dir_stamp_and_profile_substitution(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     f = tmp_path / "p.yaml"
@@ -192,7 +242,9 @@ def test_commands_and_environment_of_the_children(tmp_path, monkeypatch):
     assert s.command(hand) == ["/py", "-m", "tests.bringup.graph_node", "--ros-args",
                                "--params-file", str(tmp_path / "params" / "hand.yaml")]
     env = s.environment(hand)
-    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"  # the profile's, not the shell's
+    # the profile's LOCALHOST, not the shell's SUBNET: made by bringup's Fast DDS profile
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SYSTEM_DEFAULT"
+    assert env["FASTRTPS_DEFAULT_PROFILES_FILE"].endswith("bringup/config/fastdds_localhost.xml")
     assert env["ROS_DOMAIN_ID"] == "17" and env["BRINGUP_TEST_NODE"] == "hand"
     assert env["PYTHONUNBUFFERED"] == "1"
     assert Path(env["ROS_LOG_DIR"]) == tmp_path / "logs" / "ros"
