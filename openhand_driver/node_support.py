@@ -152,6 +152,12 @@ def call_service(client: Client, request: Any, timeout: float,
 
 
 def _interrupt(signum: int, frame: Any) -> None:
+    """The first SIGINT/SIGTERM ends the spin; later ones are ignored, so that none can cut
+    `make_safe` short (a SIGKILLed multi-threaded supervisor delivers its parent-death SIGTERM
+    once per thread the node is reparented through; a second Ctrl-C is no reason to leave a
+    servo powered). SIGKILL still ends the process."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise KeyboardInterrupt(f"signal {signum}")
 
 

@@ -130,9 +130,13 @@ def test_offline_training_on_the_run_warm_starts_the_learner_node(sim_run, tmp_p
     with (sim_run / "progress.csv").open() as f:
         learned_online = int(list(csv.DictReader(f))[-1]["env_steps"])
     online = tmp_path / "online"
+    # the offline run's overrides are not the node's defaults: take the checkpoint's settings
     with NodeProcess("mopac_ros.learner", fresh_domain_id(),
-                     {"init_from": str(out), "run_dir": str(online)}) as node:
-        wait_until(lambda: "ready: acting" in node.output(), 300, what=node.output())
+                     {"init_from": str(out), "run_dir": str(online),
+                      "keep_checkpoint_settings": True}) as node:
+        wait_until(lambda: "ready: acting" in node.output() or not node.alive(), 300,
+                   what=node.output())
+        assert node.alive(), node.output()
     assert node.proc.returncode == 0, node.output()
     steps = int(node.output().split("warm-started from")[1].split(":")[1].split()[0])
     assert steps >= learned_online, node.output()  # every learning step of the run, from the log

@@ -6,6 +6,7 @@ import itertools
 import math
 import signal
 import statistics
+import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -177,6 +178,23 @@ def test_estop_turns_torque_off_and_sigterm_leaves_the_hand_safe(ros_domain_id, 
         assert [m.data for m in torque_state] == [True, False, True]
         assert node.stop(signal.SIGTERM) == 0
         assert not any(torque(emulator).values())
+
+
+def test_a_burst_of_sigterms_still_leaves_every_servo_torque_off(ros_domain_id, emulator):
+    """A SIGKILLed multi-threaded supervisor sends its parent-death SIGTERM once per thread the
+    node is reparented through: the later ones must not cut the torque-off short (they did,
+    leaving 3 of 4 servos powered)."""
+    with RosProbe(ros_domain_id) as probe, driver(ros_domain_id, emulator.path) as node:
+        states = probe.collect("/hand/joint_states", JointState, qos_profile_sensor_data)
+        wait_until(lambda: len(states) > 10 and all(torque(emulator).values()), 60,
+                   what="the driver up with torque on")
+        for _ in range(200):  # over the ~10 ms the driver takes to switch the servos off
+            if node.proc.poll() is not None:
+                break
+            node.proc.send_signal(signal.SIGTERM)
+            time.sleep(0.0002)
+        assert node.proc.wait(30) == 0, node.output()
+        assert not any(torque(emulator).values()), torque(emulator)
 
 
 def test_overload_is_reported_torque_goes_off_and_reboot_restores(ros_domain_id, emulator):
