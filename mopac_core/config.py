@@ -1,5 +1,6 @@
 """Hyperparameters: one dataclass per agent, defaults from the original MoPAC/MBPO settings,
-and per-environment presets (REFERENCE.md, sections 1 and 3)."""
+and per-environment presets (sources and deviations: docs/architecture.md, "Settings and
+their sources")."""
 
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ publishes the step's `/mopac/transition`. No action in time: the hand holds its 
 transition is marked `valid` = 0. Stale or non-finite sensors end the episode without a
 transition for that step. Every episode ends with a `/mopac/episode` summary; `/diagnostics`
 reports the node's health. Observation and reward come from `mopac_ros.tasks`, the code the
-Gymnasium envs run. Topic contract: DESIGN.md.
+Gymnasium envs run. Topic contract: docs/architecture.md.
 
 While `/estop` is latched or the hand reports torque off (`/hand/torque_enabled`) no episode
 runs: an episode this interrupts ends without a transition for that step, and its place in the

@@ -7,7 +7,8 @@ Joint angle (rad) = direction * (counts - zero_offset) * 2π / 4096. Velocity is
 
 The joint convention is the MuJoCo hand's (mopac_ros.tasks): a finger's angle is 0 at its open
 end and grows as it closes; the twist is 0 in the middle of its travel. The default table is the
-lab's (REFERENCE.md section 3) in that convention, so goals made for the simulated hand reach the
+Yale lab's own Model Q code (IDs 13 twist, 12 power pair, 11 finger, 10 thumb; directions
+1, -1, 1, 1) in that convention, so goals made for the simulated hand reach the
 real one unclipped.
 """
 
