@@ -54,6 +54,6 @@ def progress_line(row: dict[str, float], total_steps: int, out: TextIO = sys.std
     if "sac/q_loss" in row:
         parts.append(f"q {row['sac/q_loss']:.3g} alpha {row['sac/alpha']:.3g}")
     if "mpr/improvement" in row:
-        parts.append(f"mpr +{row['mpr/improvement']:.3g}")
+        parts.append(f"mpr {row['mpr/improvement']:+.3g}")
     parts.append(f"{row['time/wall']:.0f} s ({row['time/sps']:.1f} steps/s)")
     print(" | ".join(parts), file=out, flush=True)
