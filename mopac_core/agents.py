@@ -268,8 +268,7 @@ class ModelBasedSACAgent(_ModelBased, SACAgent):
         super().load_state_dict(state)
         self._load_model_checkpoint(state["model"])
         self.model_buffer.load_state_dict(state["model_buffer"])
-        # checkpoints from before round bookkeeping: what D_model holds counts as one round
-        self.round_sizes = list(state.get("round_sizes", [len(self.model_buffer)]))
+        self.round_sizes = list(state["round_sizes"])
 
 
 class MBPOAgent(ModelBasedSACAgent):

@@ -261,12 +261,14 @@ def final_evaluation(spec: RunSpec, episodes: int = FINAL_EPISODES,
     if not (folder / checkpoint.FILENAME).exists():
         return None
     cache = folder / "eval_final.json"
-    bundle = checkpoint.load(folder)
-    key = {"env_steps": int(bundle["agent"]["env_steps"]), "episodes": episodes, "seed": seed}
+    # the checkpoint is saved with every logged epoch: its step count is the log's last one
+    key = {"env_steps": _logged_steps(spec), "episodes": episodes, "seed": seed}
     if cache.exists():
         stored = json.loads(cache.read_text())
         if {k: stored.get(k) for k in key} == key:
             return np.array(stored["returns"])
+    bundle = checkpoint.load(folder)
+    key["env_steps"] = int(bundle["agent"]["env_steps"])
     cfg = TrainConfig(**{**bundle["train_config"], "out": str(folder)})
     trainer = Trainer(cfg, from_dict(bundle["agent_config"]), quiet=True)
     trainer.agent.load_state_dict(bundle["agent"])
