@@ -18,8 +18,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import gymnasium as gym
 import mujoco
 
-import mopac_ros.envs  # noqa: F401  (registers the env ids)
-from mopac_ros.hand_sim import HandSim
+import mopac_ros.sim.gym_envs  # noqa: F401  (registers the env ids)
+from mopac_ros.sim.hand_sim import HandSim
 
 
 def physics_steps_per_second(scene: str, steps: int = 20_000) -> float:

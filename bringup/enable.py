@@ -18,8 +18,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from std_srvs.srv import SetBool
 
-from openhand_driver.executor import BackgroundExecutor
-from openhand_driver.node_support import call_service
+from ros_support.executor import BackgroundExecutor
+from ros_support.node import call_service
 
 SERVICE = "/hand/enable"
 

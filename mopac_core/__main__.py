@@ -36,15 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     plot.add_argument("--out", default="learning_curve.png")
     plot.add_argument("--metric", default="eval/return")
 
-    bench = sub.add_parser("bench", add_help=False,
-                           help="sample-efficiency study (python -m mopac_core bench tasks --help)")
-    bench.add_argument("args", nargs=argparse.REMAINDER)
-
     args = parser.parse_args(argv)
-    if args.command == "bench":
-        from mopac_core.bench import main as bench_main
-
-        return bench_main(args.args)
     if args.command == "plot":
         from mopac_core.plot import plot_runs
 

@@ -3,22 +3,22 @@ state needed to continue an episode exactly after a checkpoint."""
 
 from __future__ import annotations
 
-import importlib
+from importlib.metadata import entry_points
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-# Env ids provided by other packages of this project, and the module whose import registers them.
-_EXTRA_ENV_MODULES = {"OpenHand": "mopac_ros.envs"}
+ENV_ENTRY_POINTS = "mopac_core.envs"
+"""entry-point group of installed packages' envs: the name is an id prefix (`OpenHand`), the value
+the module whose import registers those ids and their termination functions"""
 
 
 def import_env_module(env_id: str) -> None:
-    """Import the module that registers `env_id` (and its termination function), if it is one
-    of this project's other packages' envs."""
-    for prefix, module in _EXTRA_ENV_MODULES.items():
-        if env_id.startswith(prefix):
-            importlib.import_module(module)
+    """Import the module an installed package declares for `env_id`'s prefix, if any."""
+    for entry in entry_points(group=ENV_ENTRY_POINTS):
+        if env_id.startswith(entry.name):
+            entry.load()
 
 
 def make_env(env_id: str) -> gym.Env:

@@ -6,15 +6,15 @@
     python -m mopac_ros.offline reindex RUN_DIR
 
 `train` reads every `/mopac/transition` of the runs in recorded order (no ROS needed) and feeds
-them to a `mopac_ros.learning.Learner`, training every `model_train_freq` transitions: each model
-fit and MPR round when it falls due and the SAC steps the transitions earn, as the learner node
-does online; `--epochs N` adds N epochs of updates on the fixed data. It leaves
-a checkpoint in `--out` that the learner node resumes from (`-p run_dir:=DIR`) or warm-starts
-from (`-p init_from:=DIR`).
+them to a `mopac_ros.learner.learning.Learner`, training every `model_train_freq`
+transitions: each model fit and MPR round when it falls due and the SAC steps the transitions
+earn, as the learner node does online; `--epochs N` adds N epochs of updates on the fixed data.
+It leaves a checkpoint in `--out` that the learner node resumes from (`-p run_dir:=DIR`)
+or warm-starts from (`-p init_from:=DIR`).
 
 `replay` republishes a run's messages with their recorded types, QoS and timing (receive-time
 gaps divided by `--rate`), as `ros2 bag play` does. `reindex` repairs a run whose recorder was
-killed (`mopac_ros.mcap_log.reindex`).
+killed (`mopac_ros.recorder.mcap_log.reindex`).
 """
 
 from __future__ import annotations
@@ -31,10 +31,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mopac_ros import segments
-from mopac_ros.mcap_log import McapLogError, RunReader, adapted_qos, reindex
+from mopac_ros.recorder.mcap_log import McapLogError, RunReader, adapted_qos, reindex
 
 if TYPE_CHECKING:  # torch is imported only for training, not for replay or reindex
-    from mopac_ros.learning import Learner, LearnerConfig
+    from mopac_ros.learner.learning import Learner, LearnerConfig
 
 log = logging.getLogger(__name__)
 TRANSITION_TOPIC = "/mopac/transition"
@@ -88,7 +88,7 @@ def train_offline(runs: Sequence[str | Path], cfg: LearnerConfig, epochs: int = 
     Sizes come from the first transition when `cfg.obs_dim`/`cfg.act_dim` are 0. With
     `resume`, the learner saved in `cfg.run_dir` continues (its buffers grow by these runs).
     """
-    from mopac_ros.learning import Learner
+    from mopac_ros.learner.learning import Learner
 
     stats = LoadStats()
     transitions = read_transitions(runs, stats)
@@ -143,7 +143,7 @@ def replay(run_dir: str | Path, rate: float = 1.0, topics: Sequence[str] | None 
     import rclpy
     from rclpy.duration import Duration
 
-    from mopac_ros.recorder import message_class, rclpy_qos
+    from mopac_ros.recorder.recorder_node import message_class, rclpy_qos
 
     if rate <= 0:
         raise ValueError(f"rate must be > 0, not {rate}")
@@ -223,7 +223,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         if args.command == "train":
-            from mopac_ros.learning import LearnerConfig
+            from mopac_ros.learner.learning import LearnerConfig
 
             cfg = LearnerConfig(algo=args.algo, seed=args.seed, run_dir=args.out,
                                 overrides=args.set, **({"task": args.task} if args.task else {}))

@@ -23,8 +23,8 @@ from openhand_driver.motors import (
     clip_goals,
     current_units_to_amps,
 )
-from openhand_driver.params import param
-from openhand_driver.report import ERROR, OK, WARN, StatusReport
+from ros_support.params import param
+from ros_support.report import ERROR, OK, WARN, StatusReport
 
 
 @dataclass

@@ -21,16 +21,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
+from openhand_driver.bus_params import declare_motor, open_bus
 from openhand_driver.hand_controller import HandConfig, HandController
 from openhand_driver.motors import default_hand
-from openhand_driver.node_support import (
-    declare,
-    declare_config,
-    declare_motor,
-    diagnostics,
-    open_bus,
-    run,
-)
+from ros_support.node import declare, declare_config, diagnostics, run
 
 COMMAND_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
 ESTOP_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,

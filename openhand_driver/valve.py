@@ -18,9 +18,9 @@ from openhand_driver import control_table as ct
 from openhand_driver.bus import DynamixelBus, ServoSetup
 from openhand_driver.faults import Fault
 from openhand_driver.motors import COUNTS_PER_REV, Motor, amps_to_current_units
-from openhand_driver.params import param
-from openhand_driver.report import ERROR, OK, WARN, StatusReport
 from openhand_driver.unwrap import Unwrapper
+from ros_support.params import param
+from ros_support.report import ERROR, OK, WARN, StatusReport
 
 COUNTS_S_PER_VELOCITY_UNIT = 0.229 / 60.0 * COUNTS_PER_REV
 

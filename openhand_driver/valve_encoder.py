@@ -18,16 +18,10 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from openhand_driver.bus_params import declare_motor, open_bus
 from openhand_driver.motors import Motor
-from openhand_driver.node_support import (
-    declare,
-    declare_config,
-    declare_motor,
-    diagnostics,
-    open_bus,
-    run,
-)
 from openhand_driver.valve import ValveConfig, ValveEncoder
+from ros_support.node import declare, declare_config, diagnostics, run
 
 DEFAULT_VALVE = Motor("valve", servo_id=1)
 

@@ -21,16 +21,11 @@ from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
-from openhand_driver.node_support import (
-    declare,
-    declare_config,
-    diagnostics,
-    open_bus,
-    run,
-)
-from openhand_driver.report import ERROR, OK, WARN, StatusReport
+from openhand_driver.bus_params import open_bus
 from reset_crane.sequence import CraneConfig, Phase, ResetSequence
 from reset_crane.winch import DynamixelWinch, WinchConfig
+from ros_support.node import declare, declare_config, diagnostics, run
+from ros_support.report import ERROR, OK, WARN, StatusReport
 
 LATCHED = dict(reliability=QoSReliabilityPolicy.RELIABLE,
                durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)

@@ -20,8 +20,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 
-from openhand_driver.params import param
 from reset_crane.winch import Winch, WinchState
+from ros_support.params import param
 
 MAX_RAMP_STEP = 0.1  # s; a late step moves the set-point no further than this long a step
 

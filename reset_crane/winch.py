@@ -16,7 +16,7 @@ from openhand_driver import control_table as ct
 from openhand_driver.bus import DynamixelBus, Reading, ServoSetup
 from openhand_driver.faults import Fault, FaultKind
 from openhand_driver.motors import RAD_PER_COUNT, amps_to_current_units, current_units_to_amps
-from openhand_driver.params import param
+from ros_support.params import param
 
 
 @dataclass

@@ -152,7 +152,7 @@ class RosProbe:
              resend_after: float | None = None) -> Any:
         """The reply to `request`; `resend_after` for idempotent services whose server may have
         been restarted (see `call_service`)."""
-        from openhand_driver.node_support import call_service
+        from ros_support.node import call_service
 
         client = self.node.create_client(srv_type, name)
         try:

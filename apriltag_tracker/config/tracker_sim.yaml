@@ -10,7 +10,7 @@ apriltag_tracker:
     # The sim publishes images best effort; true needs a reliable publisher (docs/calibration.md)
     image_reliable: false
     tag_ids: [0]
-    tag_size: 0.0288              # m: mopac_ros.hand_model.model.TAG_SIZE
+    tag_size: 0.0288              # m: mopac_ros.sim.hand_model.model.TAG_SIZE
     quad_decimate: 1.0            # 320x240 frames: the tag is ~30 px, too small to decimate
     # T_palm_camera of tag_cam's optical frame; the palm frame has its origin at the palm's
     # crane hole and the world's axes (docs/simulation.md). x y z (m), qx qy qz qw.

@@ -31,7 +31,7 @@ nodes:
     critical: false            # valve rotation does not need the object pose
     parameters:
       source: ""               # subscribe to the sim's /camera/image_raw + camera_info
-      tag_size: 0.0288         # m, the sim's TAG_SIZE (mopac_ros/hand_model/model.py)
+      tag_size: 0.0288         # m, the sim's TAG_SIZE (mopac_ros/sim/hand_model/model.py)
       publish_annotated: false
   - name: recorder
     module: mopac_ros.recorder

@@ -1,4 +1,4 @@
-"""The tracker on frames rendered by the MuJoCo sim (mopac_ros.hand_sim, used read-only), with
+"""The tracker on frames rendered by the MuJoCo sim (mopac_ros.sim.hand_sim, used read-only), with
 the sim profile's parameter file: poses against the sim's ground truth, in the pipeline and in
 the node over DDS."""
 
@@ -26,8 +26,8 @@ from apriltag_tracker.transforms import (
     rotation_about,
     rotation_angle_between,
 )
-from mopac_ros.hand_model.model import TAG_SIZE
-from mopac_ros.hand_sim import HandSim
+from mopac_ros.sim.hand_model.model import TAG_SIZE
+from mopac_ros.sim.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 

@@ -38,7 +38,7 @@ def test_gaiting_model_rollouts_end_where_the_object_drops():
     timeout drop), and ending real episodes at their first flagged step loses almost no reward
     (only an object that reappears earns after it)."""
     from mopac_core.envs import make_env
-    from mopac_ros.envs import CONTROL_DT
+    from mopac_ros.sim.gym_envs import CONTROL_DT
 
     fn = termination_fn("OpenHandGaiting-v0")
     env = make_env("OpenHandGaiting-v0")

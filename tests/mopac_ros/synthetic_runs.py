@@ -9,7 +9,7 @@ import numpy as np
 from rclpy.serialization import serialize_message
 
 from mopac_ros import segments
-from mopac_ros.mcap_log import QosProfile, RunWriter, Topic
+from mopac_ros.recorder.mcap_log import QosProfile, RunWriter, Topic
 
 OBS_DIM, ACT_DIM = 3, 2
 T0 = 1_700_000_000_000_000_000

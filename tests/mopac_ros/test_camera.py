@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from apriltag_tracker.detector import SafeDetector as Detector
-from mopac_ros.hand_model.model import TAG_ID, TAG_SIZE
-from mopac_ros.hand_sim import HandSim
+from mopac_ros.sim.hand_model.model import TAG_ID, TAG_SIZE
+from mopac_ros.sim.hand_sim import HandSim
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import mopac_ros.envs  # noqa: F401  (registers the env ids)
-from mopac_ros.hand_model.model import Randomization
+import mopac_ros.sim.gym_envs  # noqa: F401  (registers the env ids)
+from mopac_ros.sim.hand_model.model import Randomization
 from mopac_ros.tasks import ActionMap, twist_angle
 
 ENV_IDS = ["OpenHandValve-v0", "OpenHandKnob-v0", "OpenHandGaiting-v0"]

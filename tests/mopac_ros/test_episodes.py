@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from mopac_ros.episodes import OperatorGate
+from mopac_ros.env.episodes import OperatorGate
 
 
 def test_closed_until_the_hand_reports_torque_on():

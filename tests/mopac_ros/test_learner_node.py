@@ -4,7 +4,7 @@ settings."""
 
 from __future__ import annotations
 
-from mopac_ros.learning import Learner, LearnerConfig
+from mopac_ros.learner.learning import Learner, LearnerConfig
 from tests.ros_helpers import NodeProcess, wait_until
 
 TASK = "InvertedPendulum-v5"

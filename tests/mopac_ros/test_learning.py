@@ -11,8 +11,8 @@ import pytest
 from mopac_core.checkpoint import CheckpointError
 from mopac_core.envs import make_env
 from mopac_core.plot import load_curve, plot_runs
-from mopac_ros.learning import Learner, LearnerConfig
-from mopac_ros.training_process import TrainingProcess
+from mopac_ros.learner.learning import Learner, LearnerConfig
+from mopac_ros.learner.training_process import TrainingProcess
 
 TASK = "InvertedPendulum-v5"
 

@@ -12,8 +12,9 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
-from mopac_ros import mcap_log, segments
-from mopac_ros.mcap_log import QosProfile, RunReader, RunWriter, Topic, WriterConfig
+from mopac_ros import segments
+from mopac_ros.recorder import mcap_log
+from mopac_ros.recorder.mcap_log import QosProfile, RunReader, RunWriter, Topic, WriterConfig
 
 T0 = 1_700_000_000_000_000_000
 BEST_EFFORT = QosProfile(reliability="best_effort", depth=5)

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from mopac_ros import segments
-from mopac_ros.learning import Learner, LearnerConfig
-from mopac_ros.mcap_log import McapLogError, RunReader
+from mopac_ros.learner.learning import Learner, LearnerConfig
 from mopac_ros.offline import LoadStats, read_transitions, train_offline
+from mopac_ros.recorder.mcap_log import McapLogError, RunReader
 from tests.mopac_ros.synthetic_runs import ACT_DIM, DT_NS, OBS_DIM, write_synthetic_run
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mopac_ros.hand_sim import HandSim
+from mopac_ros.sim.hand_sim import HandSim
 from mopac_ros.tasks import SIM_MOTOR_LIMITS, GaitingTask
 
 

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from mopac_ros import mcap_log, segments
+from mopac_ros import segments
+from mopac_ros.recorder import mcap_log
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 
 PUBLISHER = str(Path(__file__).with_name("recorder_publisher.py"))

@@ -119,7 +119,7 @@ def test_rendered_camera_frames_show_the_tag_at_its_true_distance(ros_domain_id)
     from sensor_msgs.msg import CameraInfo, Image
 
     from apriltag_tracker.detector import SafeDetector as Detector
-    from mopac_ros.hand_model.model import TAG_ID, TAG_SIZE
+    from mopac_ros.sim.hand_model.model import TAG_ID, TAG_SIZE
 
     params = {"scene": "gaiting", "render": True, "camera_rate": 5.0, "real_time_factor": 1.0}
     with NodeProcess("mopac_ros.sim", ros_domain_id, params=params) as node, \

@@ -14,8 +14,8 @@ import mujoco
 import numpy as np
 
 from mopac_core import termination
-from mopac_ros.hand_model.model import Randomization
-from mopac_ros.hand_sim import HandSim
+from mopac_ros.sim.hand_model.model import Randomization
+from mopac_ros.sim.hand_sim import HandSim
 from mopac_ros.tasks import ActionMap, SensorReading, make_task
 
 EPISODE_STEPS = 50

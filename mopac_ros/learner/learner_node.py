@@ -1,6 +1,6 @@
 """Learner node: answers `/mopac/observation` with `/mopac/action` from the current policy, and
 trains (model fit, MPR, SAC: the mopac_core agents) on the `/mopac/transition`s it receives in a
-child process (`mopac_ros.training_process`), so acting never waits for training.
+child process (`mopac_ros.learner.training_process`), so acting never waits for training.
 
     python -m mopac_ros.learner --ros-args -p algo:=mopac -p run_dir:=runs/sim -p epochs:=10
 
@@ -26,11 +26,11 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from mopac_ros import segments
-from mopac_ros.learning import LearnerConfig
+from mopac_ros.learner.learning import LearnerConfig
+from mopac_ros.learner.training_process import TrainingProcess
 from mopac_ros.segments import SegmentError
-from mopac_ros.training_process import TrainingProcess
-from openhand_driver.executor import BackgroundExecutor
-from openhand_driver.node_support import declare_config
+from ros_support.executor import BackgroundExecutor
+from ros_support.node import declare_config
 
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 

@@ -8,7 +8,7 @@ import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from std_msgs.msg import Int32
 
-from openhand_driver.executor import PoolExecutor
+from ros_support.executor import PoolExecutor
 from tests.ros_helpers import wait_until
 
 

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from mopac_core.agents import Actor
-from mopac_ros.learning import Learner, LearnerConfig, act_or_explore
+from mopac_ros.learner.learning import Learner, LearnerConfig, act_or_explore
 
 
 def _status(learner: Learner) -> dict[str, Any]:

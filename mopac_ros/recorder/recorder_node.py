@@ -1,5 +1,5 @@
 """The recorder node: raw (serialized CDR) subscriptions to the graph's topics, written with their
-receive time to a rosbag2-compatible MCAP run folder (`mopac_ros.mcap_log`).
+receive time to a rosbag2-compatible MCAP run folder (`mopac_ros.recorder.mcap_log`).
 
     python -m mopac_ros.recorder --ros-args -p run_dir:=runs/r1 -p topics:="[/mopac/transition]"
 
@@ -32,7 +32,7 @@ from rclpy.qos import (
 )
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
-from mopac_ros.mcap_log import (
+from mopac_ros.recorder.mcap_log import (
     McapLogError,
     QosProfile,
     RunWriter,
@@ -40,7 +40,7 @@ from mopac_ros.mcap_log import (
     WriterConfig,
     adapted_qos,
 )
-from openhand_driver.node_support import declare_config
+from ros_support.node import declare_config
 
 
 @dataclass

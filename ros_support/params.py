@@ -3,8 +3,8 @@ optionally their valid range.
 
 A field's description is its `param(default, doc)` metadata or, for a plain field, the string
 literal right below it (an attribute docstring, which Python does not keep at runtime). A range,
-`param(default, doc, low=..., high=...)`, is checked by `check_ranges` (node_support.declare_config
-does, for every node's parameters).
+`param(default, doc, low=..., high=...)`, is checked by `check_ranges`
+(`ros_support.node.declare_config` does, for every node's parameters).
 """
 
 from __future__ import annotations

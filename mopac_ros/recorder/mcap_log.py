@@ -321,7 +321,7 @@ class RunWriter:
     """
 
     def __init__(self, run_dir: str | Path, config: WriterConfig | None = None,
-                 library: str = "mopac_ros.mcap_log"):
+                 library: str = "mopac_ros.recorder.mcap_log"):
         self.run_dir = Path(run_dir)
         self.config = config or WriterConfig()
         if self.run_dir.exists() and (any(self.run_dir.glob("*.mcap"))
@@ -608,7 +608,7 @@ def reindex(run_dir: str | Path, compression: str = "zstd") -> list[Path]:
     rewritten = []
     for path in reader.incomplete():
         tmp = path.with_suffix(".mcap.reindex")
-        out = _McapFile(tmp, compression, "mopac_ros.mcap_log reindex")
+        out = _McapFile(tmp, compression, "mopac_ros.recorder.mcap_log reindex")
         schemas: dict[int, Schema] = {}
         channels: dict[int, str] = {}
         for record in _records(path):

@@ -14,8 +14,9 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from mopac_core import bench, checkpoint
+from mopac_core import checkpoint
 from mopac_core.logger import CSVLogger
+from mopac_study import study
 
 TINY = ["--set", "random_steps=50", "--set", "epoch_length=50", "--set", "model_train_freq=50",
         "--set", "rollout_start_states=32", "--set", "updates_per_step=1",
@@ -25,7 +26,7 @@ STEPS = 300
 
 
 def _study(out, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "mopac_core", "bench", "tasks", "--tasks",
+    return [sys.executable, "-m", "mopac_study", "tasks", "--tasks",
             "InvertedPendulum-v5", "--algos", "sac,mopac", "--seeds", "1", "--steps", str(STEPS),
             "--out", str(out), "--threshold", "InvertedPendulum-v5=5", *TINY, *extra]
 
@@ -80,7 +81,7 @@ def test_study_writes_results_and_resumes_after_a_kill(tmp_path):
         first = next((int(r["env_steps"]) for r in log if float(r["eval/return"]) >= 5), None)
         assert row["steps_to_threshold_per_seed"] == (str(first) if first else "-")
         cached = json.loads((run / "eval_final.json").read_text())  # 30 fresh episodes
-        assert cached["env_steps"] == STEPS and len(cached["returns"]) == bench.FINAL_EPISODES
+        assert cached["env_steps"] == STEPS and len(cached["returns"]) == study.FINAL_EPISODES
         assert float(row["final30_return"]) == pytest.approx(np.mean(cached["returns"]),
                                                              abs=1e-3)
     table = (out / "summary.md").read_text()
@@ -103,60 +104,60 @@ def _fake_run(folder, returns: list[float], walls: list[float]) -> None:
 
 
 def test_summary_counts_seeds_reaching_the_threshold_and_the_interval(tmp_path):
-    specs = bench.plan(["valve"], ["mopac"], [0, 1, 2, 3], 750, tmp_path)
+    specs = study.plan(["valve"], ["mopac"], [0, 1, 2, 3], 750, tmp_path)
     _fake_run(tmp_path / "valve/mopac/seed0", [1.0, 4.5, 3.0], [10, 20, 30])
     _fake_run(tmp_path / "valve/mopac/seed1", [0.0, 2.0, 4.0], [10, 20, 40])
     _fake_run(tmp_path / "valve/mopac/seed2", [0.0, 1.0, 2.0], [10, 20, 50])
     _fake_run(tmp_path / "valve/mopac/seed3", [5.0], [10])  # unfinished: not averaged in
-    [row] = bench.summarize(specs)
+    [row] = study.summarize(specs)
     assert row["seeds"] == 3 and row["partial"] == 1 and row["env_steps"] == 750
     assert row["reached"] == "2/3" and row["steps_to_threshold_per_seed"] == "500 750 -"
     assert row["steps_to_threshold"] == 625 and row["threshold"] == 4.0
     assert row["final_return"] == 3.0  # mean of 3, 4, 2; t(2) = 4.303, std 1
     assert row["final_ci95_high"] == pytest.approx(3.0 + 4.303 / math.sqrt(3), abs=1e-3)
     assert row["wall_s_per_run"] == 40 and row["wall_s_total"] == 120
-    assert bench.plot_task(specs, "valve", tmp_path / "valve.png", 4.0).exists()
-    _, md = bench.write_summary([row], tmp_path)
+    assert study.plot_task(specs, "valve", tmp_path / "valve.png", 4.0).exists()
+    _, md = study.write_summary([row], tmp_path)
     assert "| valve | mopac | 3 (+1 unfinished) | 750 | 4.0 | 2/3 | 625 (500 750 -) |" in \
         md.read_text()
 
 
 def test_tasks_and_random_baseline():
-    assert bench.task_spec("knob").env == "OpenHandKnob-v0"
-    assert bench.task_spec("Hopper-v5", {"Hopper-v5": 3000}).threshold == 3000
+    assert study.task_spec("knob").env == "OpenHandKnob-v0"
+    assert study.task_spec("Hopper-v5", {"Hopper-v5": 3000}).threshold == 3000
     with pytest.raises(ValueError, match="unknown task"):
-        bench.task_spec("door")
+        study.task_spec("door")
     with pytest.raises(ValueError, match="unknown algo"):
-        bench.plan(["valve"], ["ppo"], [0], 100, "runs")
-    specs = bench.plan(["valve"], ["mbpo", "mopac"], [0], 100, "runs",
+        study.plan(["valve"], ["ppo"], [0], 100, "runs")
+    specs = study.plan(["valve"], ["mbpo", "mopac"], [0], 100, "runs",
                        ["mbpo:rollout_start_states=100000", "rollout_start_states=2000"])
-    assert [bench.agent_config(s).rollout_start_states for s in specs] == [100000, 2000]
+    assert [study.agent_config(s).rollout_start_states for s in specs] == [100000, 2000]
     with pytest.raises(KeyError):
-        bench.agent_config(bench.plan(["valve"], ["sac"], [0], 100, "runs", ["horizon=3"])[0])
-    returns = bench.random_returns("InvertedPendulum-v5", 3)
+        study.agent_config(study.plan(["valve"], ["sac"], [0], 100, "runs", ["horizon=3"])[0])
+    returns = study.random_returns("InvertedPendulum-v5", 3)
     assert returns.shape == (3,) and (returns >= 1).all() and (returns < 100).all()
 
 
 def test_arms_get_their_own_folders_settings_and_lines(tmp_path):
     """An arm is one algorithm with settings changed: its own folder and summary line, the
     study's settings first and the arm's last."""
-    arms = [bench.parse_arm("mpr_off=mopac,mpr.enabled=False"),
-            bench.parse_arm("mbpo_r08=mbpo,real_ratio=0.8")]
-    specs = bench.plan(["valve"], ["mopac"], [0], 500, tmp_path, ["updates_per_step=3"],
+    arms = [study.parse_arm("mpr_off=mopac,mpr.enabled=False"),
+            study.parse_arm("mbpo_r08=mbpo,real_ratio=0.8")]
+    specs = study.plan(["valve"], ["mopac"], [0], 500, tmp_path, ["updates_per_step=3"],
                        arms=arms)
     assert [s.line for s in specs] == ["mopac", "mpr_off", "mbpo_r08"]
     assert specs[1].folder == str(tmp_path / "valve" / "mpr_off" / "seed0")
-    off, mbpo = bench.agent_config(specs[1]), bench.agent_config(specs[2])
+    off, mbpo = study.agent_config(specs[1]), study.agent_config(specs[2])
     assert not off.mpr.enabled and off.updates_per_step == 3 and off.real_ratio == 0.8
-    assert bench.agent_config(specs[0]).mpr.enabled
+    assert study.agent_config(specs[0]).mpr.enabled
     assert mbpo.real_ratio == 0.8 and mbpo.algo == "mbpo"
     with pytest.raises(ValueError, match="NAME=ALGO"):
-        bench.parse_arm("broken=ppo")
+        study.parse_arm("broken=ppo")
     with pytest.raises(ValueError, match="share a name"):
-        bench.plan(["valve"], ["mopac"], [0], 500, tmp_path, arms=[bench.Arm("mopac", "mbpo")])
+        study.plan(["valve"], ["mopac"], [0], 500, tmp_path, arms=[study.Arm("mopac", "mbpo")])
 
 
 def test_difference_interval_is_welchs():
-    diff, half = bench.diff_ci95([3.0, 4.0, 2.0], [1.0, 1.0, 1.0])
+    diff, half = study.diff_ci95([3.0, 4.0, 2.0], [1.0, 1.0, 1.0])
     assert diff == pytest.approx(2.0)
     assert half == pytest.approx(4.303 * math.sqrt(1.0 / 3), rel=1e-3)  # dof 2

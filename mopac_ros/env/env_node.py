@@ -35,7 +35,7 @@ from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from mopac_ros import segments
-from mopac_ros.episodes import (
+from mopac_ros.env.episodes import (
     EnvConfig,
     EpisodeRecord,
     EpisodeSchedule,
@@ -45,8 +45,8 @@ from mopac_ros.episodes import (
 )
 from mopac_ros.segments import SegmentError
 from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, ActionMap, TaskStep, make_task
-from openhand_driver.executor import BackgroundExecutor
-from openhand_driver.node_support import call_service, declare_config
+from ros_support.executor import BackgroundExecutor
+from ros_support.node import call_service, declare_config
 
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,

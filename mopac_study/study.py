@@ -1,8 +1,8 @@
 """Sample-efficiency study: every algorithm on the same tasks, seeds and env-step budget.
 
-    python -m mopac_core bench tasks --tasks valve,knob --algos mopac,mbpo,sac --seeds 3 \
+    python -m mopac_study tasks --tasks valve,knob --algos mopac,mbpo,sac --seeds 3 \
         --steps 2500 --out runs/study [--set key=value ...] [--jobs 1]
-    python -m mopac_core bench random --tasks gaiting --episodes 20
+    python -m mopac_study random --tasks gaiting --episodes 20
 
 Arms beside the plain algorithms change one setting of one algorithm, for ablations with
 everything else equal: `--arm mpr_off=mopac,mpr.enabled=False --arm mbpo_r08=mbpo,real_ratio=0.8`.
@@ -479,7 +479,7 @@ def _thresholds(items: Sequence[str]) -> dict[str, float]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m mopac_core bench", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m mopac_study", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     tasks = sub.add_parser("tasks", help="run (or continue) a study, then summarise and plot")

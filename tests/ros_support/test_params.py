@@ -11,7 +11,7 @@ import pytest
 
 from openhand_driver.hand_controller import HandConfig
 from openhand_driver.motors import MAX_BUS_WATCHDOG, MAX_CURRENT_LIMIT, WATCHDOG_UNIT
-from openhand_driver.params import check_ranges, field_docs, param
+from ros_support.params import check_ranges, field_docs, param
 from tests.ros_helpers import ros_env
 
 

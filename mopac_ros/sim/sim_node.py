@@ -29,12 +29,12 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
-from mopac_ros.hand_model.model import Randomization
-from mopac_ros.hand_sim import HandSim
+from mopac_ros.sim.hand_model.model import Randomization
+from mopac_ros.sim.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
 from openhand_driver.hand_driver import TorqueStatePublisher
-from openhand_driver.node_support import declare_config, run
-from openhand_driver.params import param
+from ros_support.node import declare_config, run
+from ros_support.params import param
 
 
 @dataclass

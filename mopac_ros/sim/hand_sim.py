@@ -12,7 +12,7 @@ import math
 import mujoco
 import numpy as np
 
-from mopac_ros.hand_model.model import ModelRandomizer, Randomization, load_model
+from mopac_ros.sim.hand_model.model import ModelRandomizer, Randomization, load_model
 from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, SensorReading
 from openhand_driver.motors import clip_goals
 

@@ -1,0 +1,3 @@
+from mopac_ros.env.env_node import main
+
+main()

@@ -1,0 +1,3 @@
+from mopac_ros.learner.learner_node import main
+
+main()

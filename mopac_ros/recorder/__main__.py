@@ -1,0 +1,3 @@
+from mopac_ros.recorder.recorder_node import main
+
+main()

@@ -1,0 +1,3 @@
+from mopac_ros.sim.sim_node import main
+
+main()
