@@ -26,7 +26,9 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image, JointState
 
 from mopac_ros.offline import read_transitions
-from mopac_ros.recorder.mcap_log import QosProfile, RunReader, RunWriter, Topic, WriterConfig
+from mopac_ros.recorder.mcap_reader import RunReader
+from mopac_ros.recorder.mcap_writer import RunWriter, Topic, WriterConfig
+from mopac_ros.recorder.qos import QosProfile
 from tests.mopac_ros.recorder_publisher import transition
 from tests.mopac_ros.synthetic_runs import write_synthetic_run
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
@@ -130,8 +132,6 @@ def sim_recording(root: Path, domain: int, seconds: float, fast: bool = False) -
     recorded whole. The sim stamps /clock and both joint states of a tick alike, and a camera
     image and its camera_info alike: a stamp one topic of its group lacks is a lost message.
     `fast`: no rendering, as fast as the sim goes (the CI profile)."""
-    from mopac_ros.recorder.mcap_log import RunReader
-
     run = root / f"sim_{int(fast)}"
     params = ({"render": False, "real_time_factor": 0.0} if fast else
               {"image_width": 320, "image_height": 240, "real_time_factor": 1.0})

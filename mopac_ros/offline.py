@@ -14,7 +14,7 @@ or warm-starts from (`-p init_from:=DIR`).
 
 `replay` republishes a run's messages with their recorded types, QoS and timing (receive-time
 gaps divided by `--rate`), as `ros2 bag play` does. `reindex` repairs a run whose recorder was
-killed (`mopac_ros.recorder.mcap_log.reindex`).
+killed (`mopac_ros.recorder.reindex`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mopac_ros import segments
-from mopac_ros.recorder.mcap_log import McapLogError, RunReader, adapted_qos, reindex
+from mopac_ros.recorder.mcap_reader import RunReader
+from mopac_ros.recorder.mcap_writer import McapLogError
+from mopac_ros.recorder.qos import adapted_qos
+from mopac_ros.recorder.reindex import reindex
 
 if TYPE_CHECKING:  # torch is imported only for training, not for replay or reindex
     from mopac_ros.learner.learning import Learner, LearnerConfig

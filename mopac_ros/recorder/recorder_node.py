@@ -1,5 +1,5 @@
 """The recorder node: raw (serialized CDR) subscriptions to the graph's topics, written with their
-receive time to a rosbag2-compatible MCAP run folder (`mopac_ros.recorder.mcap_log`).
+receive time to a rosbag2-compatible MCAP run folder (`mopac_ros.recorder.mcap_writer`).
 
     python -m mopac_ros.recorder --ros-args -p run_dir:=runs/r1 -p topics:="[/mopac/transition]"
 
@@ -32,14 +32,8 @@ from rclpy.qos import (
 )
 from rclpy.topic_endpoint_info import TopicEndpointInfo
 
-from mopac_ros.recorder.mcap_log import (
-    McapLogError,
-    QosProfile,
-    RunWriter,
-    Topic,
-    WriterConfig,
-    adapted_qos,
-)
+from mopac_ros.recorder.mcap_writer import McapLogError, RunWriter, Topic, WriterConfig
+from mopac_ros.recorder.qos import QosProfile, adapted_qos
 from ros_support.node import declare_config
 
 
@@ -86,7 +80,7 @@ _LIVELINESS = {LivelinessPolicy.AUTOMATIC: "automatic",
 
 
 def offered_qos(info: TopicEndpointInfo) -> QosProfile:
-    """A publisher's offered QoS (from the graph) as an mcap_log profile."""
+    """A publisher's offered QoS (from the graph) as a rosbag2 profile."""
     q = info.qos_profile
     return QosProfile(
         history=_HISTORY.get(q.history, "unknown"), depth=q.depth,

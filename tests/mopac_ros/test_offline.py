@@ -13,7 +13,8 @@ import pytest
 from mopac_ros import segments
 from mopac_ros.learner.learning import Learner, LearnerConfig
 from mopac_ros.offline import LoadStats, read_transitions, train_offline
-from mopac_ros.recorder.mcap_log import McapLogError, RunReader
+from mopac_ros.recorder.mcap_reader import RunReader
+from mopac_ros.recorder.mcap_writer import McapLogError
 from tests.mopac_ros.synthetic_runs import ACT_DIM, DT_NS, OBS_DIM, write_synthetic_run
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 

@@ -11,7 +11,9 @@ import numpy as np
 import yaml
 
 from mopac_ros import segments
-from mopac_ros.recorder import mcap_log
+from mopac_ros.recorder.mcap_reader import RunReader, is_complete
+from mopac_ros.recorder.mcap_writer import RunWriter
+from mopac_ros.recorder.reindex import reindex
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 
 PUBLISHER = str(Path(__file__).with_name("recorder_publisher.py"))
@@ -85,7 +87,7 @@ def test_recorded_run_opens_in_rosbags_and_mcap_ros2(ros_domain_id, tmp_path):
     assert len(paths) >= 3, "60 images of 230 kB (zstd: ~80 kB each) split at 1.5 MB"
     assert meta["relative_file_paths"] == [f"run_{i}.mcap" for i in range(len(paths))]
     assert sum(f["message_count"] for f in meta["files"]) == meta["message_count"] == 3 * n + 1
-    assert all(mcap_log.is_complete(p) for p in paths)
+    assert all(is_complete(p) for p in paths)
 
     connections, counts, transitions = read_with_rosbags(run)
     assert counts == expected
@@ -119,7 +121,7 @@ def test_sigkill_mid_run_leaves_file_readable_to_last_chunk(ros_domain_id, tmp_p
             assert recorder.stop(signal.SIGKILL) == -signal.SIGKILL
         received = recorder_counts(diagnostics)["/test/transition"]
 
-    reader = mcap_log.RunReader(run)
+    reader = RunReader(run)
     assert reader.incomplete() == [run / "killed_0.mcap"]
     steps = [int(segments.from_msg(msg, segments.TRANSITION)["step"][0])
              for _, msg in reader.decoded(["/test/transition"])]
@@ -140,7 +142,7 @@ def test_sigkill_mid_run_leaves_file_readable_to_last_chunk(ros_domain_id, tmp_p
     assert seen == len(steps)
 
     # reindexed like `ros2 bag reindex`, the run opens with rosbags and mcap-ros2 as well
-    assert mcap_log.reindex(run) == [run / "killed_0.mcap"]
+    assert reindex(run) == [run / "killed_0.mcap"]
     _, counts, transitions = read_with_rosbags(run)
     assert counts["/test/transition"] == len(steps) == len(transitions)
     assert read_with_mcap_ros2([run / "killed_0.mcap"])["/test/transition"] == len(steps)
@@ -164,7 +166,7 @@ def test_records_every_discovered_topic_when_list_is_empty(ros_domain_id, tmp_pa
                 final = recorder_counts(diagnostics)
             assert recorder.stop(signal.SIGTERM) == 0, recorder.output()
 
-    reader = mcap_log.RunReader(run)
+    reader = RunReader(run)
     topics = reader.topics()
     assert set(TOPICS) <= set(topics)
     assert "/diagnostics" in topics  # the recorder's own status is on the graph too
@@ -177,7 +179,7 @@ def test_records_every_discovered_topic_when_list_is_empty(ros_domain_id, tmp_pa
 
 
 def test_refuses_a_folder_that_holds_a_run(ros_domain_id, tmp_path):
-    mcap_log.RunWriter(tmp_path / "old").close()
+    RunWriter(tmp_path / "old").close()
     recorder = NodeProcess("mopac_ros.recorder", ros_domain_id, {"run_dir": str(tmp_path / "old")})
     assert recorder.proc.wait(60) == 1
     assert "already holds a run" in recorder.output()

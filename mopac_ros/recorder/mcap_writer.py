@@ -1,17 +1,18 @@
-"""rosbag2-compatible MCAP run folders, ROS-free: a writer, a reader and a reindexer.
+"""rosbag2-compatible MCAP run folders, ROS-free: the format and its writer.
 
 A run folder is what `ros2 bag record -s mcap` leaves: `NAME_0.mcap`, `NAME_1.mcap`, ... (split
 by size) and a `metadata.yaml` with the `rosbag2_bagfile_information` layout (version 9, Jazzy).
 Each file has the MCAP profile `ros2`; a channel per topic with message encoding `cdr` and the
-metadata `offered_qos_profiles` (a YAML list, as rosbag2 writes it); a schema per type with
-encoding `ros2msg`, name `pkg/msg/Type` and the full `.msg` text with every nested type appended
-after a line of 80 `=` and `MSG: pkg/Type`. Messages go into zstd- (or lz4-) compressed chunks.
+metadata `offered_qos_profiles` (a YAML list, as rosbag2 writes it: `mopac_ros.recorder.qos`); a
+schema per type with encoding `ros2msg`, name `pkg/msg/Type` and the full `.msg` text with every
+nested type appended after a line of 80 `=` and `MSG: pkg/Type`. Messages go into zstd- (or
+lz4-) compressed chunks.
 
 Crash safety: messages are buffered in memory only up to one chunk (`chunk_bytes` or
 `max_chunk_age_s`); a finished chunk goes to the operating system at once, so a writer killed
-with SIGKILL leaves a file that `RunReader` reads up to its last completed chunk, and that
-`reindex` turns back into a complete file (summary, footer, metadata.yaml) like
-`ros2 bag reindex`.
+with SIGKILL leaves a file that `mopac_ros.recorder.mcap_reader.RunReader` reads up to its last
+completed chunk, and that `mopac_ros.recorder.reindex` turns back into a complete file
+(summary, footer, metadata.yaml) like `ros2 bag reindex`.
 """
 
 from __future__ import annotations
@@ -19,20 +20,18 @@ from __future__ import annotations
 import functools
 import os
 import re
-import struct
 import sys
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, NamedTuple
+from typing import IO
 
 import yaml
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.records import Channel, Footer, Message, Schema
-from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
+
+from mopac_ros.recorder.qos import YAML_DUMPER, QosProfile, qos_yaml
 
 PROFILE = "ros2"
 MESSAGE_ENCODING = "cdr"
@@ -40,103 +39,17 @@ SCHEMA_ENCODING = "ros2msg"
 METADATA_FILE = "metadata.yaml"
 METADATA_VERSION = 9
 ROS_DISTRO = "jazzy"
-DURATION_INFINITE_NS = 2**63 - 1
-"""RMW_DURATION_INFINITE: rosbag2 writes it as sec 9223372036, nsec 854775807."""
-_MAGIC = b"\x89MCAP0\r\n"
+MAGIC = b"\x89MCAP0\r\n"
+"""What an MCAP file starts and (when closed cleanly) ends with."""
 _SEPARATOR = "=" * 80
 _PRIMITIVES = frozenset({"bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16",
                          "uint16", "int32", "uint32", "int64", "uint64", "string", "wstring"})
-_YAML_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 _MESSAGE_OVERHEAD = 31
 """Bytes of an MCAP Message record besides its data (opcode, length, header fields)."""
 
 
 class McapLogError(RuntimeError):
     """A run folder that cannot be written or read as asked."""
-
-
-# ----------------------------------------------------------------------------- QoS
-
-
-@dataclass(frozen=True)
-class QosProfile:
-    """One offered QoS profile in rosbag2's YAML form. Durations in ns."""
-
-    history: str = "keep_last"
-    """keep_last, keep_all, system_default or unknown."""
-    depth: int = 10
-    reliability: str = "reliable"
-    """reliable, best_effort, system_default or unknown."""
-    durability: str = "volatile"
-    """volatile, transient_local, system_default or unknown."""
-    deadline_ns: int = DURATION_INFINITE_NS
-    lifespan_ns: int = DURATION_INFINITE_NS
-    liveliness: str = "automatic"
-    """automatic, manual_by_topic, system_default or unknown."""
-    liveliness_lease_duration_ns: int = DURATION_INFINITE_NS
-    avoid_ros_namespace_conventions: bool = False
-
-    def to_dict(self) -> dict[str, Any]:
-        """The profile as rosbag2 writes it (enums as lower-case names, durations sec/nsec)."""
-        return {
-            "history": self.history, "depth": self.depth, "reliability": self.reliability,
-            "durability": self.durability, "deadline": _duration(self.deadline_ns),
-            "lifespan": _duration(self.lifespan_ns), "liveliness": self.liveliness,
-            "liveliness_lease_duration": _duration(self.liveliness_lease_duration_ns),
-            "avoid_ros_namespace_conventions": self.avoid_ros_namespace_conventions,
-        }
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> QosProfile:
-        """Inverse of `to_dict`; also reads the integer enums of older rosbag2 versions."""
-        names = {"history": ("system_default", "keep_last", "keep_all", "unknown"),
-                 "reliability": ("system_default", "reliable", "best_effort", "unknown"),
-                 "durability": ("system_default", "transient_local", "volatile", "unknown"),
-                 "liveliness": ("system_default", "automatic", "", "manual_by_topic",
-                                "unknown")}
-
-        def enum(key: str) -> str:
-            value = d.get(key, getattr(cls, key))
-            return names[key][value] if isinstance(value, int) else str(value).lower()
-
-        def ns(key: str) -> int:
-            v = d.get(key)
-            return DURATION_INFINITE_NS if v is None else int(v["sec"]) * 10**9 + int(v["nsec"])
-
-        return cls(enum("history"), int(d.get("depth", 0)), enum("reliability"),
-                   enum("durability"), ns("deadline"), ns("lifespan"), enum("liveliness"),
-                   ns("liveliness_lease_duration"),
-                   bool(d.get("avoid_ros_namespace_conventions", False)))
-
-
-def _duration(ns: int) -> dict[str, int]:
-    return {"sec": ns // 10**9, "nsec": ns % 10**9}
-
-
-def qos_yaml(profiles: Sequence[QosProfile]) -> str:
-    """The `offered_qos_profiles` channel metadata: a YAML list of profiles."""
-    return yaml.dump([p.to_dict() for p in profiles], Dumper=_YAML_DUMPER, sort_keys=False)
-
-
-def parse_qos_yaml(text: str) -> list[QosProfile]:
-    """Inverse of `qos_yaml` (an empty string gives an empty list)."""
-    return [QosProfile.from_dict(d) for d in yaml.safe_load(text) or []]
-
-
-def adapted_qos(offers: Sequence[QosProfile], depth: int = 100) -> QosProfile:
-    """The QoS that matches every offering publisher: a recorder subscribes with it, a replay
-    publishes with it.
-
-    Reliable and transient_local only if every publisher offers it (a reliable subscription
-    does not match a best-effort publisher); keep_last with `depth` (a queue for bursts).
-    """
-    if not offers:
-        return QosProfile(depth=depth)
-    reliable = all(q.reliability == "reliable" for q in offers)
-    latched = all(q.durability == "transient_local" for q in offers)
-    return QosProfile(depth=max(depth, *(q.depth for q in offers)),
-                      reliability="reliable" if reliable else "best_effort",
-                      durability="transient_local" if latched else "volatile")
 
 
 # ----------------------------------------------------------------------------- definitions
@@ -200,9 +113,6 @@ def message_definition(type_name: str) -> str:
     return "".join(parts)
 
 
-# ----------------------------------------------------------------------------- writer
-
-
 @dataclass
 class Topic:
     """A recorded topic: what rosbag2 keeps as topic metadata."""
@@ -256,7 +166,7 @@ _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}
 
 
-class _McapFile:
+class McapFile:
     """One `.mcap` file written with manual chunking, each finished chunk pushed to the OS."""
 
     def __init__(self, path: Path, compression: str, library: str):
@@ -321,7 +231,7 @@ class RunWriter:
     """
 
     def __init__(self, run_dir: str | Path, config: WriterConfig | None = None,
-                 library: str = "mopac_ros.recorder.mcap_log"):
+                 library: str = "mopac_ros.recorder.mcap_writer"):
         self.run_dir = Path(run_dir)
         self.config = config or WriterConfig()
         if self.run_dir.exists() and (any(self.run_dir.glob("*.mcap"))
@@ -332,13 +242,13 @@ class RunWriter:
         self.topics: dict[str, Topic] = {}
         self.counts: dict[str, int] = {}
         self.files: list[FileInfo] = []
-        self._file: _McapFile | None = None
+        self._file: McapFile | None = None
         self._metadata_written = 0.0
         self._open_next()
 
     def _open_next(self) -> None:
         name = f"{self.run_dir.name}_{len(self.files)}.mcap"
-        self._file = _McapFile(self.run_dir / name, self.config.compression, self._library)
+        self._file = McapFile(self.run_dir / name, self.config.compression, self._library)
         self.files.append(FileInfo(name))
         for topic in self.topics.values():
             self._file.add_topic(topic)
@@ -398,7 +308,7 @@ class RunWriter:
         self._current().close()
         self._open_next()
 
-    def _current(self) -> _McapFile:
+    def _current(self) -> McapFile:
         if self._file is None:
             raise McapLogError(f"run writer of {self.run_dir} is closed")
         return self._file
@@ -452,187 +362,7 @@ def write_metadata(run_dir: Path, files: Sequence[FileInfo], topics: Sequence[To
     }
     path = Path(run_dir) / METADATA_FILE
     tmp = path.with_suffix(".yaml.tmp")
-    tmp.write_text(yaml.dump({"rosbag2_bagfile_information": info}, Dumper=_YAML_DUMPER,
+    tmp.write_text(yaml.dump({"rosbag2_bagfile_information": info}, Dumper=YAML_DUMPER,
                              sort_keys=False))
     os.replace(tmp, path)
     return path
-
-
-# ----------------------------------------------------------------------------- reader
-
-
-class RawMessage(NamedTuple):
-    """One recorded message: topic, `pkg/msg/Type`, receive time (ns), CDR bytes."""
-
-    topic: str
-    type: str
-    log_time_ns: int
-    data: bytes
-
-
-def is_complete(path: Path) -> bool:
-    """True if an .mcap file ends with its footer and magic (it was closed cleanly)."""
-    with path.open("rb") as fh:
-        size = fh.seek(0, os.SEEK_END)
-        if size < 2 * len(_MAGIC):
-            return False
-        fh.seek(-len(_MAGIC), os.SEEK_END)
-        return fh.read() == _MAGIC
-
-
-def _records(path: Path) -> Iterator[Schema | Channel | Message]:
-    """Schemas, channels and messages of a file in order, stopping quietly where a killed
-    writer's file ends (a partly written chunk is dropped whole)."""
-    with path.open("rb") as fh:
-        reader = StreamReader(fh, skip_magic=False)
-        records = reader.records
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
-                return
-            except (McapError, EOFError, ValueError, struct.error):  # truncated: stop there
-                return
-            if isinstance(record, (Schema, Channel, Message)):
-                yield record
-            elif isinstance(record, Footer):
-                return
-
-
-class RunReader:
-    """Reads a run folder written by `RunWriter`, the recorder or rosbag2 (mcap storage).
-
-    Files are taken in the order of metadata.yaml (then any other `*.mcap` by split index);
-    incomplete files (killed writer) are read up to their last completed chunk.
-    """
-
-    def __init__(self, run_dir: str | Path):
-        self.run_dir = Path(run_dir)
-        if not self.run_dir.is_dir():
-            raise McapLogError(f"{self.run_dir} is not a run folder")
-        self.metadata: dict[str, Any] = {}
-        meta = self.run_dir / METADATA_FILE
-        if meta.exists():
-            self.metadata = (yaml.safe_load(meta.read_text()) or {}).get(
-                "rosbag2_bagfile_information", {})
-        listed = [self.run_dir / p for p in self.metadata.get("relative_file_paths", [])]
-        extra = sorted((p for p in self.run_dir.glob("*.mcap") if p not in listed),
-                       key=_split_index)
-        self.paths = [p for p in listed if p.exists()] + extra
-        if not self.paths:
-            raise McapLogError(f"no .mcap files in {self.run_dir}")
-
-    def topics(self) -> dict[str, Topic]:
-        """Topics of all files (from their channels and schemas: a complete file's summary,
-        else a scan of what an incomplete one holds)."""
-        out: dict[str, Topic] = {}
-        for path in self.paths:
-            summary = None
-            if is_complete(path):
-                with path.open("rb") as fh:
-                    summary = make_reader(fh).get_summary()
-            if summary is not None:
-                schemas, channels = summary.schemas, list(summary.channels.values())
-            else:
-                records = [r for r in _records(path) if not isinstance(r, Message)]
-                schemas = {r.id: r for r in records if isinstance(r, Schema)}
-                channels = [r for r in records if isinstance(r, Channel)]
-            for channel in channels:
-                out.setdefault(channel.topic, _topic(channel, schemas))
-        return out
-
-    def messages(self, topics: Iterable[str] | None = None) -> Iterator[RawMessage]:
-        """Raw messages in recorded order, optionally only of `topics`."""
-        wanted = set(topics) if topics is not None else None
-        for path in self.paths:
-            for msg in _file_messages(path):
-                if wanted is None or msg.topic in wanted:
-                    yield msg
-
-    def decoded(self, topics: Iterable[str] | None = None) -> Iterator[tuple[RawMessage, Any]]:
-        """(raw message, decoded message) pairs; decoding from the files' own schemas
-        (mcap-ros2-support's dynamic CDR decoder, no ROS install needed)."""
-        from mcap_ros2.decoder import DecoderFactory
-
-        factory = DecoderFactory()
-        decoders: dict[str, Any] = {}
-        definitions = {t.type: t.definition for t in self.topics().values()}
-        for msg in self.messages(topics):
-            decode = decoders.get(msg.type)
-            if decode is None:
-                schema = Schema(id=len(decoders) + 1, name=msg.type, encoding=SCHEMA_ENCODING,
-                                data=definitions[msg.type].encode())
-                decode = decoders[msg.type] = factory.decoder_for(MESSAGE_ENCODING, schema)
-            yield msg, decode(msg.data)
-
-    def incomplete(self) -> list[Path]:
-        """Files without a footer (their writer was killed)."""
-        return [p for p in self.paths if not is_complete(p)]
-
-
-def _file_messages(path: Path) -> Iterator[RawMessage]:
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, tuple[str, str]] = {}
-    for record in _records(path):
-        if isinstance(record, Message):
-            topic, type_name = channels[record.channel_id]
-            yield RawMessage(topic, type_name, record.log_time, record.data)
-        elif isinstance(record, Schema):
-            schemas[record.id] = record
-        else:
-            schema = schemas.get(record.schema_id)
-            channels[record.id] = (record.topic, schema.name if schema else "")
-
-
-def _split_index(path: Path) -> tuple[int, str]:
-    match = re.search(r"_(\d+)\.mcap$", path.name)
-    return (int(match.group(1)) if match else -1, path.name)
-
-
-def _topic(channel: Channel, schemas: dict[int, Schema]) -> Topic:
-    schema = schemas.get(channel.schema_id)
-    return Topic(channel.topic, schema.name if schema else "",
-                 parse_qos_yaml(channel.metadata.get("offered_qos_profiles", "")),
-                 channel.metadata.get("topic_type_hash", ""),
-                 schema.data.decode() if schema else "", channel.message_encoding)
-
-
-def reindex(run_dir: str | Path, compression: str = "zstd") -> list[Path]:
-    """Make a run folder whole again after a killed writer, like `ros2 bag reindex`.
-
-    Every incomplete file is rewritten with what it holds up to its last completed chunk (plus
-    summary and footer), and metadata.yaml is rebuilt from the files. Returns the rewritten
-    files.
-    """
-    reader = RunReader(run_dir)
-    rewritten = []
-    for path in reader.incomplete():
-        tmp = path.with_suffix(".mcap.reindex")
-        out = _McapFile(tmp, compression, "mopac_ros.recorder.mcap_log reindex")
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, str] = {}
-        for record in _records(path):
-            if isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                out.add_topic(_topic(record, schemas))
-                channels[record.id] = record.topic
-            else:
-                out.write(channels[record.channel_id], record.data, record.log_time,
-                          record.publish_time, record.sequence)
-                if out.pending_bytes >= WriterConfig.chunk_bytes:
-                    out.flush()
-        out.close()
-        os.replace(tmp, path)
-        rewritten.append(path)
-    topics = reader.topics()
-    files = []
-    counts = dict.fromkeys(topics, 0)
-    for path in reader.paths:
-        info = FileInfo(path.name)
-        for msg in _file_messages(path):
-            info.add(msg.log_time_ns)
-            counts[msg.topic] += 1
-        files.append(info)
-    write_metadata(reader.run_dir, files, list(topics.values()), counts)
-    return rewritten
