@@ -43,17 +43,24 @@ class CSVLogger:
             csv.DictWriter(f, COLUMNS, extrasaction="ignore").writerow(row)
 
 
-def progress_line(row: dict[str, float], total_steps: int, out: TextIO = sys.stdout) -> None:
-    """epoch 3 | steps 3000/25000 | eval 812.4 +- 31.0 | model mse 0.0123 | q 1.23 | 58 s"""
+def progress_line(row: dict[str, float], total_steps: int, out: TextIO | None = None) -> None:
+    """epoch 3 | steps 3000/25000 | eval 812.4 +- 31.0 | model mse 0.0123 | q 1.23 | 58 s
+
+    Shows what `row` holds: no total when `total_steps` is 0, no eval without `eval/return`,
+    `updates` (gradient steps) and the step rate `time/sps` when given. `out`: sys.stdout."""
     parts = [f"epoch {int(row['epoch']):3d}",
-             f"steps {int(row['env_steps'])}/{total_steps}",
-             f"eval {row.get('eval/return', float('nan')):8.1f} "
-             f"+- {row.get('eval/return_std', float('nan')):.1f}"]
+             f"steps {int(row['env_steps'])}" + (f"/{total_steps}" if total_steps else "")]
+    if "eval/return" in row:
+        parts.append(f"eval {row['eval/return']:8.1f} "
+                     f"+- {row.get('eval/return_std', float('nan')):.1f}")
+    if "updates" in row:
+        parts.append(f"updates {int(row['updates'])}")
     if "model/holdout_mse" in row:
         parts.append(f"model mse {row['model/holdout_mse']:.4g}")
     if "sac/q_loss" in row:
         parts.append(f"q {row['sac/q_loss']:.3g} alpha {row['sac/alpha']:.3g}")
     if "mpr/improvement" in row:
         parts.append(f"mpr {row['mpr/improvement']:+.3g}")
-    parts.append(f"{row['time/wall']:.0f} s ({row['time/sps']:.1f} steps/s)")
-    print(" | ".join(parts), file=out, flush=True)
+    wall = f"{row['time/wall']:.0f} s"
+    parts.append(f"{wall} ({row['time/sps']:.1f} steps/s)" if "time/sps" in row else wall)
+    print(" | ".join(parts), file=out or sys.stdout, flush=True)

@@ -1,7 +1,7 @@
 """Offline training from recorded runs, replay of a run onto the graph, and reindexing.
 
-    python -m mopac_ros.offline train RUN_DIR... --algo mopac --out DIR [--epochs N]
-                                      [--set key=value ...]
+    python -m mopac_ros.offline train RUN_DIR... --out DIR [--algo mopac] [--epochs N]
+                                      [--set key=value ...] [--resume [--keep-checkpoint-settings]]
     python -m mopac_ros.offline replay RUN_DIR [--rate 1.0] [--topics T ...]
     python -m mopac_ros.offline reindex RUN_DIR
 
@@ -9,8 +9,13 @@
 them to a `mopac_ros.learner.learning.Learner`, training every `model_train_freq`
 transitions: each model fit and MPR round when it falls due and the SAC steps the transitions
 earn, as the learner node does online; `--epochs N` adds N epochs of updates on the fixed data.
-It leaves a checkpoint in `--out` that the learner node resumes from (`-p run_dir:=DIR`)
-or warm-starts from (`-p init_from:=DIR`).
+It prints a line per `epoch_length` transitions and per extra epoch: the transitions learned
+from, gradient steps, model and Q losses (no evaluation returns: the recorded runs' are not the
+offline agent's). It leaves a checkpoint in `--out` that the learner node resumes from
+(`-p run_dir:=DIR`) or warm-starts from (`-p init_from:=DIR`). `--resume` continues that
+checkpoint with more runs; `--algo`, `--task`, `--seed` and `--set` given with it must match the
+checkpoint's, or it refuses and names the differences (`--keep-checkpoint-settings`: continue
+with the checkpoint's).
 
 `replay` republishes a run's messages with their recorded types, QoS and timing (receive-time
 gaps divided by `--rate`), as `ros2 bag play` does. `reindex` repairs a run whose recorder was
@@ -20,16 +25,18 @@ killed (`mopac_ros.recorder.reindex`).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import sys
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mopac_core.logger import progress_line
 from mopac_ros import segments
 from mopac_ros.recorder.mcap_reader import RunReader
 from mopac_ros.recorder.mcap_writer import McapLogError
@@ -85,11 +92,16 @@ class OfflineResult:
 
 
 def train_offline(runs: Sequence[str | Path], cfg: LearnerConfig, epochs: int = 0,
-                  resume: bool = False, quiet: bool = True) -> OfflineResult:
+                  resume: bool = False, quiet: bool = True,
+                  asked: Collection[str] = ()) -> OfflineResult:
     """Feed the runs' transitions to a learner in `cfg.run_dir`, train, save.
 
     Sizes come from the first transition when `cfg.obs_dim`/`cfg.act_dim` are 0. With
-    `resume`, the learner saved in `cfg.run_dir` continues (its buffers grow by these runs).
+    `resume`, the learner saved in `cfg.run_dir` continues (its buffers grow by these runs);
+    `asked` names the fields of `cfg` the caller set (task, algo, seed, overrides): one that
+    differs from the checkpoint's raises CheckpointError naming it, unless
+    `cfg.keep_checkpoint_settings`. Unless `quiet`, prints a progress line per `epoch_length`
+    transitions and per extra epoch.
     """
     from mopac_ros.learner.learning import Learner
 
@@ -99,32 +111,70 @@ def train_offline(runs: Sequence[str | Path], cfg: LearnerConfig, epochs: int = 
     if first is None:
         raise McapLogError(f"no usable {TRANSITION_TOPIC} messages in {list(map(str, runs))}")
     if resume:
-        learner = Learner.resume(cfg.run_dir, quiet=quiet)
+        learner = Learner.resume(cfg.run_dir, quiet=True)
+        _require_asked_settings(learner, cfg, asked)
     else:
         if Learner.has_checkpoint(cfg.run_dir):
             raise McapLogError(f"{cfg.run_dir} already has a checkpoint; pass --resume to "
                                "continue it or choose another --out")
         cfg.obs_dim = cfg.obs_dim or first["obs"].size
         cfg.act_dim = cfg.act_dim or first["action"].size
-        learner = Learner(cfg, quiet=quiet)
+        learner = Learner(cfg, quiet=True)  # its progress lines would show the runs' returns
     agent = learner.agent
     rejected_before = learner.rejected
     observed = 0
     metrics: dict[str, float] = {}
+    started, lines = time.monotonic(), 0
+
+    def progress() -> None:
+        nonlocal lines
+        lines += 1
+        if not quiet:
+            progress_line({**metrics, "epoch": lines, "env_steps": agent.env_steps,
+                           "updates": agent.updates, "time/wall": time.monotonic() - started},
+                          0)
+
     for parts in _chain(first, transitions):
         if learner.observe(parts):
             observed += 1
             if observed % agent.cfg.model_train_freq == 0:  # each model fit when it is due
                 metrics.update(learner.train())
+            if observed % agent.cfg.epoch_length == 0:
+                progress()
     metrics.update(learner.train())
+    if observed % agent.cfg.epoch_length:
+        progress()
     if agent.warming_up and not epochs:
         log.warning("only %d transitions: fewer than random_steps=%d, nothing trained",
                     agent.env_steps, agent.cfg.random_steps)
-    metrics.update(learner.train_epochs(epochs))
+    for _ in range(epochs):
+        metrics.update(learner.train_epochs(1))
+        progress()
     learner.metrics.update(metrics)
     learner.finish()
     return OfflineResult(learner, Path(cfg.run_dir), stats, observed,
                          learner.rejected - rejected_before, metrics)
+
+
+def _require_asked_settings(learner: Learner, cfg: LearnerConfig, asked: Collection[str]) -> None:
+    """The `asked` fields of `cfg` against the resumed `learner`'s, as `python -m mopac_core train
+    --resume` checks its options: overrides by the settings they change on the checkpoint's
+    agent config. CheckpointError naming the differences unless `cfg.keep_checkpoint_settings`
+    (then they are logged and the checkpoint's kept)."""
+    from mopac_core.checkpoint import require_same
+    from mopac_core.config import apply_override, from_dict, to_dict
+
+    requested = {k: getattr(cfg, k) for k in asked if k != "overrides"}
+    if "overrides" in asked:
+        changed = from_dict(to_dict(learner.agent_cfg))
+        for assignment in cfg.overrides:
+            apply_override(changed, assignment)
+        requested["agent"] = to_dict(changed)
+    saved = {**dataclasses.asdict(learner.cfg), "agent": to_dict(learner.agent_cfg)}
+    ignored = require_same(cfg.run_dir, saved, requested, cfg.keep_checkpoint_settings,
+                           "--keep-checkpoint-settings")
+    if ignored:
+        log.warning("%s: keeping the checkpoint's settings: %s", cfg.run_dir, "; ".join(ignored))
 
 
 def _chain(first: dict[str, np.ndarray],
@@ -194,7 +244,8 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     train = sub.add_parser("train", help="train an agent on the transitions of recorded runs")
     train.add_argument("runs", nargs="+", help="run folders (rosbag2 MCAP)")
-    train.add_argument("--algo", default="mopac", help="mopac, mbpo, sac or mbrl")
+    # defaults (None here) are LearnerConfig's, so a resume can tell what was asked for
+    train.add_argument("--algo", help="mopac, mbpo, sac or mbrl (default mopac)")
     train.add_argument("--out", required=True, help="learner run folder for the checkpoint")
     train.add_argument("--epochs", type=int, default=0,
                        help="extra epochs of updates on the fixed data after the replay")
@@ -202,9 +253,13 @@ def _parser() -> argparse.ArgumentParser:
                        help="agent setting, e.g. --set mpr.num_samples=50 (repeatable)")
     train.add_argument("--task", help="Gymnasium id of the task: agent preset and termination "
                                       "(default: the learner's, the simulated valve)")
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--seed", type=int, help="(default 0)")
     train.add_argument("--resume", action="store_true",
-                       help="continue the checkpoint already in --out")
+                       help="continue the checkpoint already in --out (any of --algo, --task, "
+                            "--seed, --set given must match it)")
+    train.add_argument("--keep-checkpoint-settings", action="store_true",
+                       help="with --resume: continue with the checkpoint's settings where the "
+                            "options given differ (instead of refusing)")
     play = sub.add_parser("replay", help="republish a run with its original timing")
     play.add_argument("run")
     play.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
@@ -222,15 +277,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "--ros-args" in argv:
         ros_args = argv[argv.index("--ros-args"):]
         argv = argv[:argv.index("--ros-args")]
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command == "train" and args.keep_checkpoint_settings and not args.resume:
+        parser.error("--keep-checkpoint-settings applies to --resume only")
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         if args.command == "train":
             from mopac_ros.learner.learning import LearnerConfig
 
-            cfg = LearnerConfig(algo=args.algo, seed=args.seed, run_dir=args.out,
-                                overrides=args.set, **({"task": args.task} if args.task else {}))
-            result = train_offline(args.runs, cfg, args.epochs, args.resume, quiet=False)
+            given = {k: getattr(args, k) for k in ("algo", "task", "seed")
+                     if getattr(args, k) is not None}
+            cfg = LearnerConfig(run_dir=args.out, overrides=args.set,
+                                keep_checkpoint_settings=args.keep_checkpoint_settings, **given)
+            asked = [*given, *(["overrides"] if args.set else [])]
+            result = train_offline(args.runs, cfg, args.epochs, args.resume, quiet=False,
+                                   asked=asked)
             print(f"{result.observed} transitions from {result.stats.runs} run(s) "
                   f"({len(result.stats.malformed)} malformed, {result.rejected} rejected); "
                   f"{result.learner.agent.updates} gradient steps; checkpoint in "

@@ -17,3 +17,10 @@ def test_progress_line_shows_the_mpr_improvement_with_its_sign():
     out = io.StringIO()
     progress_line({**row, "mpr/improvement": 0.2}, 5000, out)
     assert "| mpr +0.2 |" in out.getvalue()
+
+
+def test_progress_line_shows_only_what_the_row_holds():
+    out = io.StringIO()
+    progress_line({"epoch": 2, "env_steps": 150, "updates": 50, "sac/q_loss": 0.75,
+                   "sac/alpha": 0.985, "time/wall": 2.4}, 0, out)
+    assert out.getvalue() == "epoch   2 | steps 150 | updates 50 | q 0.75 alpha 0.985 | 2 s\n"

@@ -31,10 +31,12 @@ def transition_msg(obs: np.ndarray, action: np.ndarray, reward: float, next_obs:
 
 
 def write_synthetic_run(run: Path, steps: int, seed: int = 0, episode_length: int = 50,
-                        nan_at: tuple[int, ...] = (), invalid_at: tuple[int, ...] = ()) -> int:
+                        nan_at: tuple[int, ...] = (), invalid_at: tuple[int, ...] = (),
+                        evaluation_episodes: tuple[int, ...] = ()) -> int:
     """`steps` transitions of x' = 0.9 x + B a, reward = -|x'|, 50-step episodes. A transition
-    numbered in `nan_at` carries a NaN reward (malformed); one in `invalid_at` has valid = 0.
-    Returns the number of messages written."""
+    numbered in `nan_at` carries a NaN reward (malformed); one in `invalid_at` has valid = 0;
+    the episodes numbered in `evaluation_episodes` are evaluations. Returns the number of
+    messages written."""
     rng = np.random.default_rng(seed)
     b = rng.normal(0, 0.3, (OBS_DIM, ACT_DIM))
     with RunWriter(run) as writer:
@@ -46,8 +48,11 @@ def write_synthetic_run(run: Path, steps: int, seed: int = 0, episode_length: in
             nxt = 0.9 * obs + b @ action
             step = i % episode_length
             reward = float("nan") if i in nan_at else -float(np.abs(nxt).sum())
-            msg = transition_msg(obs, action, reward, nxt, step, i // episode_length,
-                                 truncated=step == episode_length - 1, valid=i not in invalid_at)
+            episode = i // episode_length
+            msg = transition_msg(obs, action, reward, nxt, step, episode,
+                                 truncated=step == episode_length - 1,
+                                 evaluation=episode in evaluation_episodes,
+                                 valid=i not in invalid_at)
             writer.write("/mopac/transition", serialize_message(msg), T0 + i * DT_NS)
             obs = rng.normal(0, 1, OBS_DIM) if step == episode_length - 1 else nxt
     return steps

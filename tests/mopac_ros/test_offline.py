@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -12,7 +13,7 @@ import pytest
 
 from mopac_ros import segments
 from mopac_ros.learner.learning import Learner, LearnerConfig
-from mopac_ros.offline import LoadStats, read_transitions, train_offline
+from mopac_ros.offline import LoadStats, main, read_transitions, train_offline
 from mopac_ros.recorder.mcap_reader import RunReader
 from mopac_ros.recorder.mcap_writer import McapLogError
 from tests.mopac_ros.synthetic_runs import ACT_DIM, DT_NS, OBS_DIM, write_synthetic_run
@@ -67,6 +68,46 @@ def test_offline_training_follows_the_online_schedule(tmp_path):
                                            overrides=TINY))
     more = train_offline([run], LearnerConfig(run_dir=str(tmp_path / "sac")), resume=True)
     assert more.learner.agent.env_steps == 520, "resume adds the run's transitions again"
+
+
+def test_offline_progress_lines_show_what_offline_training_did(tmp_path, capsys):
+    run = tmp_path / "run"
+    write_synthetic_run(run, 260, evaluation_episodes=(2,))  # steps 100-149 evaluate
+    cfg = LearnerConfig(algo="sac", run_dir=str(tmp_path / "sac"), overrides=TINY)
+    result = train_offline([run], cfg, epochs=1, quiet=False)
+    lines = capsys.readouterr().out.splitlines()
+    # after 100 and 200 transitions (epoch_length), at the end of the run, after the extra epoch
+    assert len(lines) == 4, lines
+    figures = [re.search(r"\| steps (\d+) \| updates (\d+) \|", line) for line in lines]
+    assert [(int(f[1]), int(f[2])) for f in figures] == [(100, 0), (150, 50), (210, 110),
+                                                         (210, 210)]
+    assert result.learner.agent.updates == 210
+    assert all("eval" not in line for line in lines), "the recorded evaluations are not its own"
+    assert all(" q " in line for line in lines[1:])
+    with (tmp_path / "sac" / "progress.csv").open() as f:
+        assert len(f.readlines()) == 2, "the recorded evaluation still makes its log row"
+
+
+def test_train_resume_refuses_other_settings_unless_asked(tmp_path, capsys):
+    run, out = tmp_path / "run", tmp_path / "sac"
+    write_synthetic_run(run, 120)
+    train_offline([run], LearnerConfig(algo="sac", run_dir=str(out), overrides=TINY))
+    resume = ["train", str(run), "--out", str(out), "--resume"]
+
+    assert main([*resume, "--algo", "mopac", "--set", "sac.batch_size=64", "--seed", "0"]) == 2
+    error = capsys.readouterr().err
+    assert "algo: checkpoint 'sac', requested 'mopac'" in error
+    assert "agent.sac.batch_size: checkpoint 32, requested 64" in error
+    assert "seed" not in error.split("settings than requested")[1], "seed 0 is the checkpoint's"
+    assert Learner.resume(out, quiet=True).agent.env_steps == 120, "nothing trained"
+
+    assert main([*resume, "--algo", "sac", "--set", "sac.batch_size=32"]) == 0, "the same"
+    assert main([*resume, "--algo", "mopac", "--keep-checkpoint-settings"]) == 0
+    kept = Learner.resume(out, quiet=True)
+    assert (kept.cfg.algo, kept.agent_cfg.sac.batch_size, kept.agent.env_steps) == ("sac", 32,
+                                                                                    360)
+    with pytest.raises(SystemExit):
+        main(["train", str(run), "--out", str(tmp_path / "new"), "--keep-checkpoint-settings"])
 
 
 def test_read_transitions_reports_malformed_messages(tmp_path):
