@@ -14,6 +14,9 @@ While `/estop` is latched or the hand reports torque off (`/hand/torque_enabled`
 runs: an episode this interrupts ends without a transition for that step, and its place in the
 schedule is run again, from the home pose, once the operator has re-enabled the hand
 (`python -m bringup enable`). The node never calls `/hand/enable` itself.
+
+The loop is `episode_loop.EpisodeLoop` (ROS-free); this node wires topics, services and the
+clock to it.
 """
 
 from __future__ import annotations
@@ -35,16 +38,10 @@ from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from mopac_ros import segments
-from mopac_ros.env.episodes import (
-    EnvConfig,
-    EpisodeRecord,
-    EpisodeSchedule,
-    LatencyStats,
-    OperatorGate,
-    SensorCache,
-)
+from mopac_ros.env.episode_loop import ENABLE_COMMAND, EpisodeLoop
+from mopac_ros.env.episodes import EnvConfig, EpisodeRecord, LatencyStats, SensorCache
 from mopac_ros.segments import SegmentError
-from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, ActionMap, TaskStep, make_task
+from mopac_ros.tasks import MOTOR_NAMES, SensorReading
 from ros_support.executor import BackgroundExecutor
 from ros_support.node import call_service, declare_config
 
@@ -56,43 +53,23 @@ WALL_SENSOR_TIMEOUT = 2.0
 node's clock says (a dead sim also stops /clock)."""
 
 
-ENABLE_COMMAND = "python -m bringup enable"
-
-
-class EndEpisode(Exception):
-    """The episode cannot go on; the message is the reason."""
-
-
-class Interrupted(EndEpisode):
-    """An e-stop or a torque loss: the episode is run again once the operator re-enables."""
-
-
 class EnvNode(Node):
+    """The ports of `EpisodeLoop` (see `episode_loop.EnvPorts`) on ROS topics and services."""
+
     def __init__(self):
         super().__init__("mopac_env")
         self.cfg = declare_config(self, EnvConfig)
-        limits = SIM_MOTOR_LIMITS
-        if self.cfg.motor_lower or self.cfg.motor_upper:
-            limits = {n: (lo, hi) for n, lo, hi in
-                      zip(MOTOR_NAMES, self.cfg.motor_lower, self.cfg.motor_upper, strict=True)}
-        self.action_map = ActionMap(limits, self.cfg.action_mode, self.cfg.max_delta)
-        self.task = make_task(self.cfg.scene, self.action_map)
+        self.loop = EpisodeLoop(self.cfg, self, self.get_logger())
         self.need_valve = self.cfg.scene in ("valve", "knob")
-        self.schedule = EpisodeSchedule(self.cfg.episodes_per_epoch, self.cfg.eval_episodes)
         self.sensors = SensorCache()
         self._sensor_lock = threading.Lock()
         self._hand_wall = 0.0
-        self.gate = OperatorGate()
 
         self._expected_step = -1
         self._action: np.ndarray | None = None
         self._published_at = 0.0  # wall time of the pending observation
         self.latency = LatencyStats()
-        self.step_id = 0
-        self.counts = {"missed_actions": 0, "rejected_actions": 0, "late_actions": 0,
-                       "dropped_sensor_messages": 0, "episodes": 0, "interrupted_episodes": 0,
-                       "transitions": 0}
-        self.last_reason = ""
+        self.counts = {"rejected_actions": 0, "late_actions": 0, "dropped_sensor_messages": 0}
 
         self.obs_pub = self.create_publisher(Float64MultiArray, "/mopac/observation", RELIABLE)
         self.transition_pub = self.create_publisher(Float64MultiArray, "/mopac/transition",
@@ -111,16 +88,8 @@ class EnvNode(Node):
         self.create_subscription(Bool, "/hand/torque_enabled", self.on_torque, LATCHED)
         self.create_subscription(DiagnosticStatus, "/mopac/learner/status", self.on_learner,
                                  10)
-        # The learner process (`session`) that reports progress, its env_steps when first seen,
-        # and the learning transitions sent since: a restarted learner lost what came after its
-        # checkpoint, so the wait at an epoch end counts from when the env first heard of it.
-        self.learner_session = ""
-        self.learner_progress: tuple[int, int] | None = None  # (env_steps, pending_steps)
-        self.learner_baseline = 0
-        self.learn_steps = 0  # learning transitions sent since the session was first seen
         self.reset_client = self.create_client(Trigger, "/crane/reset")
         self.create_timer(1.0, self.publish_diagnostics)
-        self.finished = threading.Event()
         # The control loop sleeps on this until the clock moves (each /clock message in sim
         # time; the clock's jump callback) or an action comes, instead of polling; its lock
         # guards the pending action (`_expected_step`, `_action`, `_published_at`).
@@ -182,7 +151,7 @@ class EnvNode(Node):
         self._sensor_update(self.sensors.update_visible, msg.data)
 
     def on_estop(self, msg: Bool) -> None:
-        self.gate.set_estop(bool(msg.data))
+        self.loop.gate.set_estop(bool(msg.data))
         if msg.data:
             self.get_logger().warning("e-stop: episodes paused")
         else:
@@ -190,8 +159,8 @@ class EnvNode(Node):
                                       f"re-enables it ({ENABLE_COMMAND})")
 
     def on_torque(self, msg: Bool) -> None:
-        was = self.gate.torque
-        self.gate.set_torque(bool(msg.data))
+        was = self.loop.gate.torque
+        self.loop.gate.set_torque(bool(msg.data))
         if msg.data and not was:
             self.get_logger().info("hand torque on")
         elif not msg.data and was is not False:
@@ -206,12 +175,8 @@ class EnvNode(Node):
             self.get_logger().warning("learner status without env_steps/pending_steps/session",
                                       throttle_duration_sec=10.0)
             return
-        if session != self.learner_session:
-            if self.learner_session:
-                self.get_logger().info(f"a new learner ({session}) at {progress[0]} env steps")
-            self.learner_session, self.learner_baseline, self.learn_steps = (session,
-                                                                             progress[0], 0)
-        self.learner_progress = progress
+        if self.loop.learner.report(session, *progress):
+            self.get_logger().info(f"a new learner ({session}) at {progress[0]} env steps")
 
     def on_action(self, msg: Float64MultiArray) -> None:
         try:
@@ -228,93 +193,18 @@ class EnvNode(Node):
             self.latency.add(time.monotonic() - self._published_at)
             self._woken.notify_all()
 
-    # -- the control loop ---------------------------------------------------------------------
-    def run(self) -> None:
-        """Episodes until `episodes` are done or the node shuts down."""
-        self.wait_for_sensors()
-        self.wait_for_learner()
-        episode = 0  # id of the next episode
-        slot = 0  # its place in the schedule: an interrupted episode's place is run again
-        while rclpy.ok() and (not self.cfg.episodes or slot < self.cfg.episodes):
-            if self.cfg.wait_for_training and self.schedule.ends_epoch(slot):
-                self.wait_for_training()
-            self.wait_for_operator()
-            if self.run_episode(episode, self.schedule.is_evaluation(slot)):
-                slot += 1
-            episode += 1
-        self.finished.set()
+    # -- the loop's ports ----------------------------------------------------------------------
+    def running(self) -> bool:
+        return rclpy.ok()
 
-    def wait_for_sensors(self) -> None:
-        """Block until readings are fresh; complain after `startup_timeout`."""
-        deadline = time.monotonic() + self.cfg.startup_timeout
-        while rclpy.ok() and (reason := self.stale()):
-            if time.monotonic() > deadline:
-                self.get_logger().error(f"waiting for sensors: {reason}",
-                                        throttle_duration_sec=10.0)
-            time.sleep(0.05)
+    def idle(self) -> None:
+        time.sleep(0.05)
 
-    def wait_for_learner(self) -> None:
-        """Start no episode before someone answers observations and `transition_subscribers`
-        listen to transitions (a learner restarted later is fine: the steps it misses are
-        marked invalid)."""
-        logged = False
-        while rclpy.ok() and not (
-                self.obs_pub.get_subscription_count() and self.count_publishers("/mopac/action")
-                and self.transition_pub.get_subscription_count()
-                >= self.cfg.transition_subscribers):
-            if not logged:
-                self.get_logger().info(
-                    f"waiting for a learner and {self.cfg.transition_subscribers} "
-                    "subscriber(s) of /mopac/transition")
-                logged = True
-            time.sleep(0.05)
-
-    def wait_for_training(self) -> None:
-        """Hold until the learner reports every sent transition trained on (or a timeout)."""
-        def caught_up() -> bool:
-            progress = self.learner_progress
-            return (progress is not None and not progress[1]
-                    and progress[0] >= self.learner_baseline + self.learn_steps)
-
-        start = time.monotonic()
-        if not caught_up():
-            self.get_logger().info(f"epoch done: waiting for the learner to train on "
-                                   f"{self.learn_steps} steps")
-        while rclpy.ok() and not caught_up():
-            if time.monotonic() - start > self.cfg.training_timeout:
-                self.get_logger().warning(f"learner not caught up after "
-                                          f"{self.cfg.training_timeout:.0f} s "
-                                          f"({self.learner_progress}); going on")
-                return
-            time.sleep(0.05)
-
-    def operator_message(self) -> str:
-        """What the node waits for while the gate is closed ('' while it is open)."""
-        hold = self.gate.hold()
-        if not hold:
-            return ""
-        if not self.gate.needs_operator():
-            return "waiting for /hand/torque_enabled from the hand"
-        todo = "release /estop, then " if self.gate.estop else ""
-        return f"waiting for the operator: {hold} ({todo}{ENABLE_COMMAND})"
-
-    def wait_for_operator(self) -> None:
-        """Hold while the e-stop is latched or the hand's torque is off, saying so once per
-        cause; only the operator re-enables the hand."""
-        logged = ""
-        while rclpy.ok() and (message := self.operator_message()):
-            if message != logged:
-                self.get_logger().warning(message)
-                logged = message
-            time.sleep(0.05)
-        if logged:
-            self.get_logger().info("hand enabled: episodes go on from the home pose")
-
-    def check_gate(self, losses: int) -> None:
-        """Raise Interrupted if an e-stop or torque loss came since the gate showed `losses`."""
-        cause = self.gate.interruption(losses)
-        if cause:
-            raise Interrupted(f"interrupted: {cause}")
+    def learner_connected(self) -> bool:
+        return bool(self.obs_pub.get_subscription_count()
+                    and self.count_publishers("/mopac/action")
+                    and self.transition_pub.get_subscription_count()
+                    >= self.cfg.transition_subscribers)
 
     def stale(self) -> str:
         with self._sensor_lock:
@@ -323,10 +213,7 @@ class EnvNode(Node):
             reason = "joint states stopped (wall clock)"
         return reason
 
-    def reading(self):
-        reason = self.stale()
-        if reason:
-            raise EndEpisode(reason)
+    def reading(self) -> SensorReading:
         with self._sensor_lock:
             return self.sensors.reading(self.now())
 
@@ -335,7 +222,11 @@ class EnvNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         self.command_pub.publish(msg)
 
-    def wait_for_action(self, step: int, deadline: float) -> np.ndarray | None:
+    def act(self, observation: dict, deadline: float) -> np.ndarray | None:
+        with self._woken:
+            self._expected_step, self._action = int(observation["step"]), None
+            self._published_at = time.monotonic()
+        self.obs_pub.publish(segments.to_msg(segments.pack(observation)))
         wall_cap = time.monotonic() + 10.0 * self.cfg.action_timeout + 1.0
         with self._woken:
             while rclpy.ok():
@@ -346,116 +237,34 @@ class EnvNode(Node):
                 self._sleep(deadline, wall_cap)
         return None
 
-    def reset_object(self) -> None:
+    def publish_transition(self, transition: dict) -> None:
+        self.transition_pub.publish(segments.to_msg(segments.pack(transition)))
+
+    def publish_episode(self, record: EpisodeRecord) -> None:
+        self.episode_pub.publish(DiagnosticStatus(
+            name="mopac_env: episode", hardware_id=self.cfg.scene, message=record.end_reason,
+            values=[KeyValue(key=k, value=v) for k, v in record.summary().items()]))
+
+    def reset_object(self) -> str:
         if not self.reset_client.wait_for_service(timeout_sec=5.0):
-            raise EndEpisode("reset failed: /crane/reset not available")
+            return "reset failed: /crane/reset not available"
         result = call_service(self.reset_client, Trigger.Request(), self.cfg.reset_timeout)
         if result is None or not result.success:
-            raise EndEpisode(f"reset failed: {result.message if result else 'timeout'}")
-
-    def run_episode(self, episode: int, evaluation: bool) -> bool:
-        """One episode; False if an e-stop or torque loss interrupted it (it is to be run
-        again)."""
-        record = EpisodeRecord(episode, evaluation)
-        goals = np.asarray(self.cfg.home_pose, dtype=float)
-        losses = self.gate.losses
-        interrupted = ""
-        try:
-            self.wait_for_sensors()
-            self.command(goals)
-            self.wait_clock(self.now(), self.cfg.home_time)
-            if self.cfg.reset_object:
-                self.check_gate(losses)
-                self.reset_object()
-            self.check_gate(losses)
-            try:
-                obs = self.task.reset(self.reading())
-            except ValueError as err:
-                raise EndEpisode(str(err)) from None
-            for t in range(self.cfg.episode_steps):
-                obs, goals, result = self.step(obs, goals, episode, evaluation, t, record,
-                                               losses)
-                if result.terminated:
-                    raise EndEpisode(result.reason or "terminated")
-            record.end_reason = "time limit"
-        except EndEpisode as end:
-            record.end_reason = str(end)
-            interrupted = self.gate.interruption(losses)
-            if interrupted and not isinstance(end, Interrupted):  # e.g. a refused reset
-                record.end_reason = f"interrupted: {interrupted} ({end})"
-        if interrupted:
-            self.counts["interrupted_episodes"] += 1
-        else:
-            self.command(goals)  # hold where the episode ended
-        self.finish_episode(record)
-        return not interrupted
-
-    def step(self, obs: np.ndarray, goals: np.ndarray, episode: int, evaluation: bool, t: int,
-             record: EpisodeRecord, losses: int) -> tuple[np.ndarray, np.ndarray, TaskStep]:
-        """One control period; no transition if the gate closed since it showed `losses`."""
-        self.check_gate(losses)
-        start = self.now()
-        step = self.step_id
-        self.step_id += 1
-        with self._woken:
-            self._expected_step, self._action = step, None
-            self._published_at = time.monotonic()
-        self.obs_pub.publish(segments.to_msg(segments.pack(
-            {"obs": obs, "step": step, "episode": episode, "evaluation": float(evaluation)})))
-        action = self.wait_for_action(step, start + self.cfg.action_timeout)
-        valid = action is not None
-        if valid:
-            goals = self.action_map.goals(action, goals)
-            action = np.clip(action, -1.0, 1.0)  # what was executed (the map clips too)
-        else:
-            self.counts["missed_actions"] += 1
-            action = np.zeros(len(MOTOR_NAMES))
-        self.command(goals)
-        self.wait_clock(start, self.cfg.dt)
-        try:
-            result = self.task.step(self.reading())
-        except ValueError as err:
-            raise EndEpisode(str(err)) from None
-        self.check_gate(losses)  # a step the hand did not take with torque is not learned from
-        truncated = t == self.cfg.episode_steps - 1 and not result.terminated
-        self.transition_pub.publish(segments.to_msg(segments.pack({
-            "obs": obs, "action": action, "reward": result.reward,
-            "next_obs": result.observation, "terminated": float(result.terminated),
-            "truncated": float(truncated), "step": step, "episode": episode,
-            "evaluation": float(evaluation), "valid": float(valid)})))
-        self.counts["transitions"] += 1
-        self.learn_steps += int(valid and not evaluation)
-        record.add(result.reward, valid)
-        return result.observation, goals, result
-
-    def finish_episode(self, record: EpisodeRecord) -> None:
-        self.counts["episodes"] += 1
-        self.last_reason = record.end_reason
-        status = DiagnosticStatus(name="mopac_env: episode", hardware_id=self.cfg.scene,
-                                  message=record.end_reason,
-                                  values=[KeyValue(key=k, value=v)
-                                          for k, v in record.summary().items()])
-        self.episode_pub.publish(status)
-        kind = "eval" if record.evaluation else "train"
-        text = (f"episode {record.episode} ({kind}): return {record.episode_return:.3f}, "
-                f"{record.steps} steps ({record.missed_actions} without action), "
-                f"{record.end_reason}")
-        if record.steps:  # (rclpy wants one severity per call site)
-            self.get_logger().info(text)
-        else:
-            self.get_logger().warning(text)
+            return f"reset failed: {result.message if result else 'timeout'}"
+        return ""
 
     def publish_diagnostics(self) -> None:
-        message = self.operator_message() or self.stale()
+        loop, gate = self.loop, self.loop.gate
+        message = loop.operator_message() or self.stale()
         level = DiagnosticStatus.WARN if message else DiagnosticStatus.OK
-        torque = {None: "unknown", True: "on", False: "off"}[self.gate.torque]
+        torque = {None: "unknown", True: "on", False: "off"}[gate.torque]
         status = DiagnosticStatus(
             level=level, name="mopac_env", hardware_id=self.cfg.scene,
             message=message or "running",
             values=[KeyValue(key=k, value=str(v)) for k, v in
-                    {**self.counts, "step": self.step_id, "last_end_reason": self.last_reason,
-                     "estop": self.gate.estop, "torque": torque,
-                     "clipped_actions": self.action_map.clipped,
+                    {**loop.counts, **self.counts, "step": loop.step_id,
+                     "last_end_reason": loop.last_reason, "estop": gate.estop, "torque": torque,
+                     "clipped_actions": loop.action_map.clipped,
                      **self.latency.summary()}.items()])
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -467,7 +276,7 @@ def main(args: list[str] | None = None) -> None:
     node = EnvNode()
     executor = BackgroundExecutor(node, threads=1)  # short callbacks; the loop runs in main
     try:
-        node.run()
+        node.loop.run()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:  # the driver's command watchdog holds the hand once commands stop

@@ -1,5 +1,6 @@
 """What the environment node decides without ROS: which episodes evaluate, the latest sensor
-values and whether they are fresh, and the per-episode bookkeeping behind `/mopac/episode`.
+values and whether they are fresh, the per-episode bookkeeping behind `/mopac/episode`, the
+operator's gate and the learner's progress (the loop itself: `episode_loop`).
 
 Times are seconds on the node's clock (sim time under `use_sim_time`).
 """
@@ -250,3 +251,32 @@ class OperatorGate:
     def needs_operator(self) -> bool:
         """True while only the operator can open the gate (release the e-stop, re-enable)."""
         return self.estop or self.torque is False
+
+
+class LearnerProgress:
+    """The learner's last `/mopac/learner/status` against the learning transitions sent to it.
+
+    A restarted learner (a new `session`) lost what came after its checkpoint, so the count
+    starts again from the env steps it reports when the env first hears of it.
+    """
+
+    def __init__(self) -> None:
+        self.session = ""
+        self.progress: tuple[int, int] | None = None  # (env_steps, pending_steps)
+        self.baseline = 0  # the session's env_steps when first heard of
+        self.sent = 0  # learning transitions sent since
+
+    def report(self, session: str, env_steps: int, pending_steps: int) -> bool:
+        """Take a status; True if it comes from a new learner replacing a known one."""
+        replaced = False
+        if session != self.session:
+            replaced = bool(self.session)
+            self.session, self.baseline, self.sent = session, env_steps, 0
+        self.progress = (env_steps, pending_steps)
+        return replaced
+
+    def caught_up(self) -> bool:
+        """True once the learner has trained on every transition sent (none pending)."""
+        progress = self.progress
+        return (progress is not None and not progress[1]
+                and progress[0] >= self.baseline + self.sent)
