@@ -278,6 +278,7 @@ class EpisodeLoop:
         return result.observation, goals, result
 
     def finish_episode(self, record: EpisodeRecord) -> None:
+        """Count, publish and log the ended episode."""
         self.counts["episodes"] += 1
         self.last_reason = record.end_reason
         self.ports.publish_episode(record)
