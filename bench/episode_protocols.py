@@ -40,8 +40,8 @@ def main() -> None:
     bundle = checkpoint.load(args.run)
     env = make_env(ENV)
     agent = make_agent(env.observation_space.shape[0], env.action_space.shape[0],
-                       from_dict(bundle["agent_config"]), termination_fn(ENV))
-    agent.load_state_dict(bundle["agent"])
+                       from_dict(bundle["config"]["agent"]), termination_fn(ENV))
+    agent.parts().load_state_dict(bundle["state"]["agent"])
     base = env.unwrapped
     for deterministic in (True, False):
         gym = []

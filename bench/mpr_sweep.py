@@ -73,12 +73,12 @@ def main() -> None:
     args = parser.parse_args()
 
     bundle = checkpoint.load(args.run)
-    env_id = bundle["train_config"]["env"]
-    cfg = from_dict(bundle["agent_config"])
+    env_id = bundle["config"]["train"]["env"]
+    cfg = from_dict(bundle["config"]["agent"])
     env = make_env(env_id)
     agent = make_agent(env.observation_space.shape[0], env.action_space.shape[0], cfg,
                        termination_fn(env_id))
-    agent.load_state_dict(bundle["agent"])
+    agent.parts().load_state_dict(bundle["state"]["agent"])
     torch.manual_seed(args.seed)
     start = agent.env_buffer.sample(args.start_states, np.random.default_rng(args.seed)).obs
     gamma, policy, value = cfg.sac.gamma, agent.sac.policy, agent.sac.terminal_value

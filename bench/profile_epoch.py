@@ -12,7 +12,7 @@ objects (mopac_core itself is unchanged):
     SAC batches      agent._batch             (sampling D_env u D_model)
     acting / env     trainer._env_step        (policy action, env.step, D_env insert)
     evaluation       trainer.evaluate         (deterministic episodes at the epoch end)
-    checkpoint       trainer.save
+    checkpoint       trainer.folder.save
 
 Run: nice -n 10 .venv/bin/python bench/profile_epoch.py [--set key=value ...] [--json FILE]
 """
@@ -87,7 +87,7 @@ def profile(env: str, algo: str, seed: int, overrides: list[str], warm_epochs: i
             timer.wrap(agent, "_batch", "SAC batches")
         timer.wrap(trainer, "_env_step", "acting / env")
         timer.wrap(trainer, "evaluate", "evaluation")
-        timer.wrap(trainer, "save", "checkpoint")
+        timer.wrap(trainer.folder, "save", "checkpoint")
         warm_start = time.perf_counter()
         trainer.run()
         warm = time.perf_counter() - warm_start

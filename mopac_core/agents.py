@@ -3,9 +3,9 @@
     agent.act(obs, deterministic)      -> action in [-1, 1]^a
     agent.observe(s, a, r, s', term)   add one env transition to D_env
     agent.train()                      all training due for the env steps observed so far
-    agent.state_dict() / load_state_dict(state)
-    agent.actor()                      a frozen copy of the acting policy for another thread
-    agent.actor_state()                the same as picklable weights; Actor(...) rebuilds it
+    agent.parts()                      what a checkpoint holds (`checkpoint.Parts`)
+    agent.actor_state()                copies of the acting policy's (or planner's) weights;
+                                       Actor(...) acts with them in another process
 
 `sac`   model-free SAC on D_env.
 `mbpo`  SAC on D_env u D_model, D_model filled with branched policy rollouts.
@@ -24,7 +24,8 @@ import numpy as np
 import torch
 
 from mopac_core.buffers import ReplayBuffer, sample_mixed
-from mopac_core.config import AgentConfig, rollout_horizon, schedule_value, to_dict
+from mopac_core.checkpoint import Fields, Part, Parts
+from mopac_core.config import AgentConfig, rollout_horizon, schedule_value
 from mopac_core.ensemble import ProbabilisticEnsemble
 from mopac_core.model_rollout import ModelEnv, Rollout, policy_rollout
 from mopac_core.mppi import MPPIPlanner
@@ -99,17 +100,14 @@ class Agent(ABC):
     def reset(self) -> None:  # noqa: B027 - optional hook, most agents keep no episode state
         """Called at the start of every episode (train or eval)."""
 
-    def actor(self) -> Actor:
-        """(obs [o], deterministic) -> action: a copy of the current policy (or planner) that
-        stays valid and consistent while this agent trains in another thread. Random warm-up
-        actions are not included: `act` adds them."""
-        return Actor(self.cfg, self.obs_dim, self.act_dim, self.actor_state(),
-                     getattr(self, "model_env", None) and self.model_env.terminated)
+    def buffer_sizes(self) -> dict[str, int]:
+        """`buffer/env` (and `buffer/model`): the sizes of D_env (and D_model) as logged."""
+        return {"buffer/env": len(self.env_buffer)}
 
     @abstractmethod
     def actor_state(self) -> dict[str, Any]:
         """Copies of what acting needs (weights, plan horizon), picklable: `Actor` turns it into
-        an actor in this or another process."""
+        an actor in another process (random warm-up actions not included)."""
 
     @abstractmethod
     def _act(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
@@ -119,19 +117,13 @@ class Agent(ABC):
     def _train(self, new_steps: int, model_rounds: int) -> dict[str, float]:
         """Train for `new_steps` new env steps, with `model_rounds` model fits/rollouts due."""
 
-    # -- checkpoints ------------------------------------------------------------------------
-    def state_dict(self) -> dict[str, Any]:
-        return {"config": to_dict(self.cfg), "env_steps": self.env_steps,
-                "trained_steps": self.trained_steps, "updates": self.updates,
-                "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-                "env_buffer": self.env_buffer.state_dict()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.env_steps, self.trained_steps = state["env_steps"], state["trained_steps"]
-        self.updates = state["updates"]
-        self.rng.bit_generator.state = state["rng"]
-        torch.set_rng_state(state["torch_rng"])
-        self.env_buffer.load_state_dict(state["env_buffer"])
+    def parts(self) -> Parts:
+        """What a checkpoint holds of the agent: counters, both RNGs, D_env (subclasses add
+        theirs)."""
+        return Parts(counts=Fields(self, "env_steps", "trained_steps", "updates"),
+                     rng=Fields(self.rng.bit_generator, "state"),
+                     torch_rng=Part(torch.get_rng_state, torch.set_rng_state),
+                     env_buffer=self.env_buffer)
 
 
 class SACAgent(Agent):
@@ -157,16 +149,13 @@ class SACAgent(Agent):
             self.updates += 1
         return {k: float(v) for k, v in metrics.items()}
 
-    def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "sac": self.sac.checkpoint()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
-        self.sac.load_checkpoint(state["sac"])
+    def parts(self) -> Parts:
+        return Parts(super().parts(), sac=self.sac.parts())
 
 
 class _ModelBased:
-    """The dynamics ensemble, fitted on D_env every model_train_freq env steps."""
+    """The dynamics ensemble, fitted on D_env every model_train_freq env steps (a mixin listed
+    before an `Agent` class: its `parts` add the model's to that agent's)."""
 
     def _init_model(self, termination: TerminationFn) -> None:
         self.model = ProbabilisticEnsemble(self.obs_dim, self.act_dim, self.cfg.model)
@@ -186,12 +175,9 @@ class _ModelBased:
         self.fitted_steps = self.env_steps
         return {**metrics, **self.model.fit(*data, self.rng)}
 
-    def _model_checkpoint(self) -> dict[str, Any]:
-        return {**self.model.checkpoint(), "fitted_steps": self.fitted_steps}
-
-    def _load_model_checkpoint(self, state: dict[str, Any]) -> None:
-        self.model.load_checkpoint(state)
-        self.fitted_steps = state["fitted_steps"]
+    def parts(self) -> Parts:
+        return Parts(super().parts(), model=self.model, model_optimizer=self.model.optimizer,
+                     model_fit=Fields(self, "fitted_steps"))
 
 
 class ModelBasedSACAgent(_ModelBased, SACAgent):
@@ -259,16 +245,12 @@ class ModelBasedSACAgent(_ModelBased, SACAgent):
         self.model_buffer.add(*rollout.numpy())
         self.round_sizes.append(len(rollout))
 
-    def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "model": self._model_checkpoint(),
-                "model_buffer": self.model_buffer.state_dict(),
-                "round_sizes": list(self.round_sizes)}
+    def buffer_sizes(self) -> dict[str, int]:
+        return {**super().buffer_sizes(), "buffer/model": len(self.model_buffer)}
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
-        self._load_model_checkpoint(state["model"])
-        self.model_buffer.load_state_dict(state["model_buffer"])
-        self.round_sizes = list(state["round_sizes"])
+    def parts(self) -> Parts:
+        return Parts(super().parts(), model_buffer=self.model_buffer,
+                     rounds=Fields(self, "round_sizes"))
 
 
 class MBPOAgent(ModelBasedSACAgent):
@@ -309,14 +291,8 @@ class MBRLAgent(_ModelBased, Agent):
     def _train(self, new_steps: int, model_rounds: int) -> dict[str, float]:
         return self._fit_model() if model_rounds else {}
 
-    def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "model": self._model_checkpoint(),
-                "plan": self.planner.plan.clone()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
-        self._load_model_checkpoint(state["model"])
-        self.planner.plan = state["plan"]
+    def parts(self) -> Parts:
+        return Parts(super().parts(), plan=Fields(self.planner, "plan"))
 
 
 class Actor:

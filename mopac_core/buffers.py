@@ -73,16 +73,14 @@ class ReplayBuffer:
         """Every stored transition, oldest first."""
         return self.batch(self._slots(np.arange(self.size)))
 
-    def state_dict(self) -> dict:
-        """The stored transitions oldest first, as tensors (they load into slots 0..size-1)."""
-        order = self._slots(np.arange(self.size))
-        return {"size": self.size, "pos": self.size % self.capacity,
-                **{f: torch.from_numpy(getattr(self, f)[order]) for f in self.FIELDS}}
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """The stored transitions oldest first: a [size, ...] tensor per field of `Batch`."""
+        return self.all()._asdict()
 
-    def load_state_dict(self, state: dict) -> None:
-        self.size, self.pos = int(state["size"]), int(state["pos"])
-        for f in self.FIELDS:
-            getattr(self, f)[: self.size] = state[f].numpy()
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Hold exactly the transitions of `state` (a `state_dict`), in slots 0..size-1."""
+        self.size = self.pos = 0
+        self.add(*(state[f].numpy() for f in self.FIELDS))
 
 
 def sample_mixed(env_buffer: ReplayBuffer, model_buffer: ReplayBuffer, batch_size: int,

@@ -4,22 +4,31 @@ A bundle holds only tensors and plain Python values (dict, list, tuple, str, int
 None), so `load` unpickles it with `torch.load(weights_only=True)`: a file that asks for any other
 object (and so could run code while unpickling) is refused, never executed. Numpy arrays go in as
 tensors (`to_tensors` / `to_numpy`).
+
+What an object saves is declared once, as `Parts`: named parts that each have `state_dict()` and
+`load_state_dict(state)` (torch modules and optimisers as they are, plain attributes as `Fields`,
+anything else as a `Part` of two functions), all saved and restored the same way.
 """
 
 from __future__ import annotations
 
+import copy
 import os
 import pickle
 import re
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 
-VERSION = 2  # 1: numpy arrays pickled as numpy objects (refused: loading them runs pickle code)
+VERSION = 3
+"""1: numpy arrays pickled as numpy objects (refused: loading them runs pickle code); 2: each
+loop's own layout (train_config or learner_config, agent state in one dict); 3: `RunFolder`'s
+(kind, config, state of the declared parts)"""
 FILENAME = "checkpoint.pt"
 
 
@@ -63,8 +72,55 @@ def load(path: str | Path) -> dict[str, Any]:
         raise CheckpointError(f"{path}: not a MoPAC checkpoint (no version)")
     if bundle["version"] != VERSION:
         raise CheckpointError(f"{path}: checkpoint version {bundle['version']}, this code reads "
-                              f"version {VERSION}")
+                              f"version {VERSION} only: continue that run with the code that "
+                              "made it, or start a new one")
     return bundle
+
+
+class Stateful(Protocol):
+    """What a part of a checkpoint is: torch's state_dict protocol."""
+
+    def state_dict(self) -> Any: ...
+
+    def load_state_dict(self, state: Any, /) -> Any: ...
+
+
+@dataclass(frozen=True)
+class Part:
+    """A part given by its two functions (e.g. a global RNG: torch.get_rng_state and
+    torch.set_rng_state)."""
+
+    state_dict: Callable[[], Any]
+    load_state_dict: Callable[[Any], Any]
+
+
+class Fields:
+    """Attributes of `owner` as one part: copies of their values (plain Python values or
+    tensors), set back on loading."""
+
+    def __init__(self, owner: object, *names: str):
+        self.owner, self.names = owner, names
+
+    def state_dict(self) -> dict[str, Any]:
+        return copy.deepcopy({name: getattr(self.owner, name) for name in self.names})
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        for name in self.names:
+            setattr(self.owner, name, state[name])
+
+
+class Parts(dict[str, Stateful]):
+    """Named parts, itself a part: its state is each part's `state_dict()` under its name;
+    loading gives each part its own, and raises CheckpointError unless the names are the same."""
+
+    def state_dict(self) -> dict[str, Any]:
+        return {name: part.state_dict() for name, part in self.items()}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        if set(state) != set(self):
+            raise CheckpointError(f"parts {sorted(state)} where {sorted(self)} were expected")
+        for name, part in self.items():
+            part.load_state_dict(state[name])
 
 
 def to_tensors(value: Any) -> Any:
@@ -89,37 +145,6 @@ def to_numpy(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return type(value)(to_numpy(v) for v in value)
     return value
-
-
-def differences(saved: Mapping[str, Any], requested: Mapping[str, Any]) -> list[str]:
-    """`key: checkpoint A, requested B` for every key of `requested` whose value differs from
-    `saved`'s (nested dicts compared key by key, named with dots; tuples equal lists)."""
-    out = []
-    for key, want in requested.items():
-        have = saved.get(key)
-        if isinstance(want, Mapping) and isinstance(have, Mapping):
-            out += [f"{key}.{d}" for d in differences(have, want)]
-        elif _plain(have) != _plain(want):
-            out.append(f"{key}: checkpoint {have!r}, requested {want!r}")
-    return out
-
-
-def require_same(path: str | Path, saved: Mapping[str, Any], requested: Mapping[str, Any],
-                 keep: bool, keep_option: str) -> list[str]:
-    """The `differences` of `requested` from the checkpoint's `saved` settings; CheckpointError
-    naming them unless `keep` (continue with the checkpoint's settings: `keep_option` says how
-    the user asks for that)."""
-    found = differences(saved, requested)
-    if found and not keep:
-        raise CheckpointError(
-            f"{path}: the checkpoint was made with other settings than requested: "
-            f"{'; '.join(found)}. Resume without changing them, pass {keep_option} to continue "
-            "with the checkpoint's settings, or start a new run in another folder")
-    return found
-
-
-def _plain(value: Any) -> Any:
-    return list(map(_plain, value)) if isinstance(value, list | tuple) else value
 
 
 def _file(path: str | Path) -> Path:

@@ -240,11 +240,3 @@ class ProbabilisticEnsemble(nn.Module):
                 layer.bias.copy_(snapshot[f"layers.{name}.bias"])
             self.max_logvar.copy_(snapshot["max_logvar"])
             self.min_logvar.copy_(snapshot["min_logvar"])
-
-    # -- checkpoints ------------------------------------------------------------------------
-    def checkpoint(self) -> dict:
-        return {"model": self.state_dict(), "optimizer": self.optimizer.state_dict()}
-
-    def load_checkpoint(self, state: dict) -> None:
-        self.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])

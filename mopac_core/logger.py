@@ -13,14 +13,17 @@ from typing import TextIO
 
 COLUMNS = (
     "env_steps", "epoch", "eval/return", "eval/return_std", "train/return", "train/episodes",
-    "model/holdout_mse", "model/epochs", "sac/q_loss", "sac/v_loss", "sac/pi_loss", "sac/alpha",
-    "sac/entropy", "mpr/return", "mpr/sample_return", "mpr/improvement", "rollout/horizon",
-    "rollout/transitions", "buffer/env", "buffer/model", "time/wall", "time/sps",
+    "model/holdout_mse", "model/new_data_mse", "model/train_loss", "model/epochs", "sac/q_loss",
+    "sac/v_loss", "sac/pi_loss", "sac/alpha", "sac/entropy", "mpr/return", "mpr/sample_return",
+    "mpr/improvement", "mpr/selection_gain", "mpr/replay_loss", "mpr/weight_max",
+    "train/real_ratio", "rollout/horizon", "rollout/transitions", "buffer/env", "buffer/model",
+    "time/wall", "time/sps",
 )
 
 
 class CSVLogger:
-    """Appends rows with fixed COLUMNS to `path`; missing values are left empty.
+    """Appends rows with fixed COLUMNS to `path`; missing values are left empty, a key not in
+    COLUMNS raises ValueError (so no metric computed is dropped unseen).
 
     `keep_rows` None starts a new log (header only); n continues a resumed run's log: its first
     n rows, those logged before the checkpoint, are kept and any later ones dropped."""
@@ -33,14 +36,14 @@ class CSVLogger:
                 rows = list(csv.DictReader(f))[:keep_rows]
         tmp = self.path.with_suffix(".tmp")
         with tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, COLUMNS, extrasaction="ignore")
+            writer = csv.DictWriter(f, COLUMNS)
             writer.writeheader()
             writer.writerows(rows)
         os.replace(tmp, self.path)  # a crash while rewriting loses no row
 
     def log(self, row: dict[str, float]) -> None:
         with self.path.open("a", newline="") as f:
-            csv.DictWriter(f, COLUMNS, extrasaction="ignore").writerow(row)
+            csv.DictWriter(f, COLUMNS).writerow(row)
 
 
 def progress_line(row: dict[str, float], total_steps: int, out: TextIO = sys.stdout) -> None:

@@ -23,6 +23,7 @@ import torch
 from torch.func import functional_call
 
 from mopac_core.buffers import Batch
+from mopac_core.checkpoint import Part, Parts
 from mopac_core.networks import TanhGaussianPolicy, TwinQ, ValueNet
 
 
@@ -110,15 +111,10 @@ class SAC:
                 "sac/pi_loss": pi_loss.detach(), "sac/alpha": alpha,
                 "sac/entropy": -logp.detach().mean()}
 
-    def checkpoint(self) -> dict:
-        return {"policy": self.policy.state_dict(), "q": self.q.state_dict(),
-                "q_target": self.q_target.state_dict(), "v": self.v.state_dict(),
-                "v_target": self.v_target.state_dict(), "log_alpha": self.log_alpha.detach(),
-                "optimizer": self.optimizer.state_dict()}
-
-    def load_checkpoint(self, state: dict) -> None:
-        for name in ("policy", "q", "q_target", "v", "v_target"):
-            getattr(self, name).load_state_dict(state[name])
-        with torch.no_grad():
-            self.log_alpha.copy_(state["log_alpha"])
-        self.optimizer.load_state_dict(state["optimizer"])
+    def parts(self) -> Parts:
+        """What a checkpoint holds: every network, log alpha and the optimiser."""
+        return Parts(policy=self.policy, q=self.q, q_target=self.q_target, v=self.v,
+                     v_target=self.v_target,
+                     log_alpha=Part(self.log_alpha.detach,
+                                    lambda saved: self.log_alpha.detach().copy_(saved)),
+                     optimizer=self.optimizer)

@@ -4,8 +4,6 @@ per epoch; resume from a run folder exactly where it stopped."""
 from __future__ import annotations
 
 import dataclasses
-import json
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,11 +12,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from mopac_core import checkpoint
 from mopac_core.agents import Agent, make_agent
+from mopac_core.checkpoint import Fields, Part, Parts, to_numpy, to_tensors
 from mopac_core.config import AgentConfig, apply_override, from_dict, preset, to_dict
 from mopac_core.envs import env_state, make_env, restore_env_state
-from mopac_core.logger import CSVLogger, progress_line
+from mopac_core.logger import progress_line
+from mopac_core.run_folder import RunFolder, require_same
 from mopac_core.termination import termination_fn
 
 
@@ -41,7 +40,9 @@ class TrainConfig:
 
 
 class Trainer:
-    """Owns the envs, the agent, the logger and the run folder."""
+    """Owns the envs, the agent and the run folder."""
+
+    KIND = "trainer"
 
     def __init__(self, cfg: TrainConfig, agent_cfg: AgentConfig | None = None,
                  quiet: bool = False):
@@ -49,7 +50,6 @@ class Trainer:
         torch.set_num_threads(cfg.threads)
         self.agent_cfg = agent_cfg or preset(cfg.env, cfg.algo)
         self.out = Path(cfg.out)
-        self.out.mkdir(parents=True, exist_ok=True)
         self.env, self.eval_env = make_env(cfg.env), make_env(cfg.env)
         obs_dim = self.env.observation_space.shape[0]
         act_dim = self.env.action_space.shape[0]
@@ -59,16 +59,16 @@ class Trainer:
         self.eval_env.reset(seed=cfg.seed + 10_000)
         self.episode_return, self.episode_returns, self.episodes = 0.0, [], 0
         self.metrics: dict[str, float] = {}
-        self.wall_offset, self.started = 0.0, time.monotonic()
-        self.logger: CSVLogger | None = None
-        self.log_rows = 0  # rows in progress.csv
+        self.folder = RunFolder(self.out, self.KIND, lambda: {
+            "train": dataclasses.asdict(self.cfg), "agent": to_dict(self.agent_cfg)}, Parts(
+                agent=self.agent.parts(), envs=Part(self._env_state, self._restore_env_state),
+                episodes=Fields(self, "episode_return", "episode_returns", "episodes",
+                                "metrics")))
 
     # -- loop -------------------------------------------------------------------------------
     def run(self) -> dict[str, float]:
         """Train until cfg.steps env steps; return the last logged row."""
-        if self.logger is None:
-            self._write_config()
-            self.logger = CSVLogger(self.out / "progress.csv")
+        self.folder.start()
         row: dict[str, float] = {}
         while self.agent.env_steps < self.cfg.steps:
             self._env_step()
@@ -109,35 +109,30 @@ class Trainer:
 
     def _end_epoch(self) -> dict[str, float]:
         returns = self.evaluate(self.cfg.eval_episodes)
-        wall = self.wall_offset + time.monotonic() - self.started
-        row = {**self.metrics, "env_steps": self.agent.env_steps,
-               "epoch": self.agent.env_steps // self.agent_cfg.epoch_length,
-               "eval/return": float(np.mean(returns)), "eval/return_std": float(np.std(returns)),
-               "train/return": float(np.mean(self.episode_returns[-10:]))
-               if self.episode_returns else float("nan"),
-               "train/episodes": self.episodes, "buffer/env": len(self.agent.env_buffer),
-               "time/wall": wall, "time/sps": self.agent.env_steps / max(wall, 1e-9)}
-        if hasattr(self.agent, "model_buffer"):
-            row["buffer/model"] = len(self.agent.model_buffer)
-        self.logger.log(row)
-        self.log_rows += 1
+        row = self.folder.log({
+            **self.metrics, "env_steps": self.agent.env_steps,
+            "epoch": self.agent.env_steps // self.agent_cfg.epoch_length,
+            "eval/return": float(np.mean(returns)), "eval/return_std": float(np.std(returns)),
+            "train/return": float(np.mean(self.episode_returns[-10:]))
+            if self.episode_returns else float("nan"),
+            "train/episodes": self.episodes, **self.agent.buffer_sizes()})
         if not self.quiet:
             progress_line(row, self.cfg.steps)
-        self.save()
+        self.folder.save()
         return row
 
     # -- checkpoints ------------------------------------------------------------------------
-    def save(self) -> Path:
-        wall = self.wall_offset + time.monotonic() - self.started
-        return checkpoint.save(self.out, {
-            "train_config": dataclasses.asdict(self.cfg), "agent_config": to_dict(self.agent_cfg),
-            "agent": self.agent.state_dict(),
-            "trainer": checkpoint.to_tensors({
-                "obs": self.obs, "env": env_state(self.env),
-                "eval_env_rng": self.eval_env.unwrapped.np_random.bit_generator.state,
-                "episode_return": self.episode_return, "episode_returns": self.episode_returns,
-                "episodes": self.episodes, "metrics": self.metrics, "wall": wall,
-                "log_rows": self.log_rows})})
+    def _env_state(self) -> dict[str, Any]:
+        """The training env mid-episode with its last observation; the evaluation env's RNG
+        (its episodes start from a reset)."""
+        return to_tensors({"obs": self.obs, "env": env_state(self.env),
+                           "eval_rng": self.eval_env.unwrapped.np_random.bit_generator.state})
+
+    def _restore_env_state(self, state: dict[str, Any]) -> None:
+        state = to_numpy(state)
+        self.obs = state["obs"]
+        restore_env_state(self.env, state["env"])
+        self.eval_env.unwrapped.np_random.bit_generator.state = state["eval_rng"]
 
     @classmethod
     def resume(cls, run_dir: str | Path, steps: int | None = None, quiet: bool = False,
@@ -149,41 +144,24 @@ class Trainer:
         settings) are what the caller asked for: `threads` is taken, any other that differs
         from the checkpoint's raises CheckpointError naming it, unless `keep_settings` (the
         checkpoint's are used). CheckpointError too for a file that is not a trainer
-        checkpoint."""
-        bundle = checkpoint.load(run_dir)
-        if "train_config" not in bundle:
-            raise checkpoint.CheckpointError(
-                f"{run_dir}: not a `python -m mopac_core train` checkpoint (no train_config)")
-        cfg = TrainConfig(**bundle["train_config"])
-        agent_cfg = from_dict(bundle["agent_config"])
+        checkpoint. Nothing in `run_dir` is written before `run`."""
+        bundle = RunFolder.load(run_dir, cls.KIND)
+        saved = bundle["config"]
+        cfg, agent_cfg = TrainConfig(**saved["train"]), from_dict(saved["agent"])
         asked = dict(settings or {})
         cfg.threads = asked.pop("threads", cfg.threads)  # how to run, not what: may change
         if overrides:
-            changed = from_dict(bundle["agent_config"])
+            changed = from_dict(saved["agent"])
             for assignment in overrides:
                 apply_override(changed, assignment)
             asked["agent"] = to_dict(changed)
-        ignored = checkpoint.require_same(
-            run_dir, {**bundle["train_config"], "agent": to_dict(agent_cfg)}, asked,
-            keep_settings, "--keep-checkpoint-settings")
+        ignored = require_same(run_dir, {**saved["train"], "agent": to_dict(agent_cfg)}, asked,
+                               keep_settings, "--keep-checkpoint-settings")
         if ignored and not quiet:
             print(f"keeping the checkpoint's settings: {'; '.join(ignored)}", flush=True)
         cfg.out = str(run_dir)
         if steps is not None:
             cfg.steps = steps
         trainer = cls(cfg, agent_cfg, quiet)
-        trainer.agent.load_state_dict(bundle["agent"])
-        state = checkpoint.to_numpy(bundle["trainer"])
-        trainer.obs = state["obs"]
-        restore_env_state(trainer.env, state["env"])
-        trainer.eval_env.unwrapped.np_random.bit_generator.state = state["eval_env_rng"]
-        trainer.episode_return, trainer.episodes = state["episode_return"], state["episodes"]
-        trainer.episode_returns, trainer.metrics = state["episode_returns"], state["metrics"]
-        trainer.wall_offset, trainer.log_rows = state["wall"], state["log_rows"]
-        trainer.logger = CSVLogger(trainer.out / "progress.csv", keep_rows=trainer.log_rows)
+        trainer.folder.restore(bundle, run_dir)
         return trainer
-
-    def _write_config(self) -> None:
-        config: dict[str, Any] = {"train": dataclasses.asdict(self.cfg),
-                                  "agent": to_dict(self.agent_cfg)}
-        (self.out / "config.json").write_text(json.dumps(config, indent=2))

@@ -198,16 +198,16 @@ def run_status(spec: RunSpec) -> tuple[str, int]:
     if not (folder / checkpoint.FILENAME).exists():
         return "new", 0
     bundle = checkpoint.load(folder)
-    train = bundle["train_config"]
+    train = bundle["config"]["train"]
     mine = (spec.env, spec.algo, spec.seed, spec.eval_episodes)
     theirs = (train["env"], train["algo"], train["seed"], train["eval_episodes"])
     # through from_dict: a setting added since the run was made compares at its default, which
     # is what the code did before the setting existed
-    stored = to_dict(from_dict(bundle["agent_config"]))
+    stored = to_dict(from_dict(bundle["config"]["agent"]))
     if mine != theirs or _normal(stored) != _normal(to_dict(agent_config(spec))):
         raise ValueError(f"{folder} holds a run with other settings than this study; "
                          "use another --out or delete the folder")
-    steps = int(bundle["agent"]["env_steps"])
+    steps = int(bundle["state"]["agent"]["counts"]["env_steps"])
     return ("done" if steps >= spec.steps else "partial"), steps
 
 
@@ -255,7 +255,7 @@ def final_evaluation(spec: RunSpec, episodes: int = FINAL_EPISODES,
     the run has no checkpoint), cached in the run folder's eval_final.json for that checkpoint;
     the run folder is otherwise only read."""
     from mopac_core import checkpoint
-    from mopac_core.trainer import TrainConfig, Trainer
+    from mopac_core.trainer import Trainer
 
     folder = Path(spec.folder)
     if not (folder / checkpoint.FILENAME).exists():
@@ -267,11 +267,8 @@ def final_evaluation(spec: RunSpec, episodes: int = FINAL_EPISODES,
         stored = json.loads(cache.read_text())
         if {k: stored.get(k) for k in key} == key:
             return np.array(stored["returns"])
-    bundle = checkpoint.load(folder)
-    key["env_steps"] = int(bundle["agent"]["env_steps"])
-    cfg = TrainConfig(**{**bundle["train_config"], "out": str(folder)})
-    trainer = Trainer(cfg, from_dict(bundle["agent_config"]), quiet=True)
-    trainer.agent.load_state_dict(bundle["agent"])
+    trainer = Trainer.resume(folder, quiet=True)  # writes nothing before `run`
+    key["env_steps"] = trainer.agent.env_steps
     trainer.eval_env.reset(seed=seed)
     returns = trainer.evaluate(episodes)
     cache.write_text(json.dumps({**key, "returns": returns}))

@@ -1,23 +1,16 @@
-"""The learner without ROS: a mopac_core agent fed with `/mopac/transition` segments, a thread-safe
-acting policy, episode bookkeeping, CSV log and checkpoints in a run folder.
+"""The learner without ROS: a mopac_core agent fed with `/mopac/transition` segments, episode
+bookkeeping, CSV log and checkpoints in a run folder (`mopac_core.run_folder`).
 
-The learner node wraps it with topics; offline training (`mopac_ros.offline`) feeds it
-transitions read back from MCAP. Both leave the same checkpoint, so either can resume the other.
-
-Threads: `act` and `observe` may be called from other threads while `train` runs; neither waits
-for training. Acting uses a copy of the policy taken after each training call; `observe` only
-validates and queues a transition, which `train` (or `save`) moves into the agent in arrival
-order.
+The learner node runs it in its training process (`training_process`); offline training
+(`mopac_ros.offline`) feeds it transitions read back from MCAP. Both leave the same checkpoint,
+so either can resume the other. One thread drives it: acting while it trains is the training
+process's.
 """
 
 from __future__ import annotations
 
-import collections
 import dataclasses
-import json
 import logging
-import threading
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,27 +19,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from mopac_core import checkpoint
-from mopac_core.agents import Actor, Agent, make_agent
+from mopac_core.agents import Agent, make_agent
+from mopac_core.checkpoint import FILENAME, Fields, Parts
 from mopac_core.config import AgentConfig, apply_override, from_dict, preset, to_dict
-from mopac_core.logger import CSVLogger, progress_line
+from mopac_core.logger import progress_line
+from mopac_core.run_folder import RunFolder, require_same
 from mopac_core.termination import termination_fn
 
 log = logging.getLogger(__name__)
-
-
-def act_or_explore(actor: Actor, obs: np.ndarray, warming_up: bool, deterministic: bool,
-                   rng: np.random.Generator) -> np.ndarray:
-    """The action in [-1, 1]^a for obs [o]: uniform random while `warming_up` (unless
-    `deterministic`, an evaluation), else the actor's. ValueError for an observation of the
-    wrong size or with a non-finite value, so it never reaches the policy."""
-    obs = np.asarray(obs, np.float32)
-    if obs.shape != (actor.obs_dim,) or not np.all(np.isfinite(obs)):
-        raise ValueError(f"observation must be {actor.obs_dim} finite values, "
-                         f"got shape {obs.shape}")
-    if warming_up and not deterministic:
-        return rng.uniform(-1.0, 1.0, actor.act_dim).astype(np.float32)
-    return np.clip(actor(obs, deterministic), -1.0, 1.0)
 
 
 @dataclass
@@ -91,12 +71,14 @@ def task_dims(task: str) -> tuple[int, int]:
 
 
 class Learner:
-    """Agent + run folder. See the module docstring for the threading contract."""
+    """Agent + run folder."""
+
+    KIND = "learner"
 
     def __init__(self, cfg: LearnerConfig, agent_cfg: AgentConfig | None = None,
-                 quiet: bool = False, keep_rows: int | None = None):
-        """A new learner in `cfg.run_dir`; `keep_rows`: continue that folder's progress.csv
-        after its first `keep_rows` rows (a resume) instead of starting a new one."""
+                 quiet: bool = False, resume: tuple[Mapping[str, Any], str | Path] | None = None):
+        """A new learner in `cfg.run_dir`, or with `resume` (a checkpoint `RunFolder.load`ed and
+        where from) the one checkpointed there: its log continues if that is `cfg.run_dir`."""
         self.cfg, self.quiet = cfg, quiet
         torch.set_num_threads(cfg.threads)
         if agent_cfg is None:
@@ -109,27 +91,24 @@ class Learner:
         self.agent: Agent = make_agent(cfg.obs_dim, cfg.act_dim, agent_cfg,
                                        termination_fn(cfg.task), cfg.seed)
         self.run_dir = Path(cfg.run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self._lock = threading.Lock()  # the agent and the bookkeeping: train / save
-        self._inbox: collections.deque[dict[str, np.ndarray]] = collections.deque()
-        self._actor = self.agent.actor()
         self.metrics: dict[str, float] = {}
         self.rejected = 0
-        self.evaluations = 0  # logged evaluation rows
-        self._episode: tuple[int, float] | None = None  # (episode id, return so far)
-        self._train_returns: list[float] = []
-        self._eval_returns: list[float] = []
-        self._wall_offset, self._started = 0.0, time.monotonic()
-        self.logger = CSVLogger(self.run_dir / "progress.csv", keep_rows)
-        (self.run_dir / "config.json").write_text(json.dumps(
-            {"train": {"env": cfg.task, "algo": cfg.algo, "seed": cfg.seed, "source": "learner"},
-             "learner": dataclasses.asdict(cfg), "agent": to_dict(agent_cfg)}, indent=2))
+        self.episode: tuple[int, float] | None = None  # (episode id, return so far)
+        self.train_returns: list[float] = []
+        self.eval_returns: list[float] = []
+        self.folder = RunFolder(self.run_dir, self.KIND, lambda: {
+            "train": {"env": cfg.task, "algo": cfg.algo, "seed": cfg.seed, "source": "learner"},
+            "learner": dataclasses.asdict(cfg), "agent": to_dict(agent_cfg)}, Parts(
+                agent=self.agent.parts(), learner=Fields(
+                    self, "metrics", "rejected", "episode", "train_returns", "eval_returns")))
+        if resume is not None:
+            self.folder.restore(*resume)
+        self.folder.start()
 
-    # -- acting (any thread) ------------------------------------------------------------------
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """Action in [-1, 1]^a for obs [o]: random during warm-up, else the latest policy copy."""
-        return act_or_explore(self._actor, obs, self.agent.warming_up, deterministic,
-                              self.agent.rng)
+    @property
+    def evaluations(self) -> int:
+        """Evaluation blocks logged (one row each)."""
+        return self.folder.rows
 
     # -- learning -----------------------------------------------------------------------------
     def check(self, segments: Mapping[str, np.ndarray]) -> str | None:
@@ -149,71 +128,56 @@ class Learner:
         return None
 
     def observe(self, segments: Mapping[str, np.ndarray]) -> bool:
-        """Add one transition (segments of `mopac_ros.segments.TRANSITION`); False if rejected.
+        """Take one transition (segments of `mopac_ros.segments.TRANSITION`) into D_env and the
+        episode bookkeeping; False if rejected (counted, logged).
 
         Evaluation transitions count toward evaluation returns and, unless
         `learn_from_evaluation`, stay out of D_env; a transition with `valid` = 0 (the env node
-        held the hand because no action came) is only counted in the episode's return.
+        held the hand because no action came) is only counted in the episode's return. The
+        first training transition after an evaluation block logs the block.
         """
         reason = self.check(segments)
         if reason is not None:
             self.rejected += 1
             log.warning("transition rejected: %s", reason)
             return False
-        self._inbox.append({k: np.array(v, np.float64).ravel() for k, v in segments.items()})
+        value = {k: np.array(v, np.float64).ravel() for k, v in segments.items()}
+        evaluation = bool(value.get("evaluation", [0.0])[0])
+        if not evaluation and self.eval_returns and not self.done:
+            self._log_evaluation()
+        if value.get("valid", [1.0])[0] and (self.cfg.learn_from_evaluation or not evaluation):
+            self.agent.observe(value["obs"], value["action"], float(value["reward"][0]),
+                               value["next_obs"], bool(value["terminated"][0]))
+        self._track_episode(value, evaluation)
         return True
-
-    def ingest(self) -> None:
-        """Move queued transitions into D_env and the episode bookkeeping now, without training
-        (so evaluations are logged as they end even while training waits)."""
-        with self._lock:
-            self._drain()
-
-    def _drain(self) -> None:
-        """Move queued transitions into the agent (caller holds the lock)."""
-        while self._inbox:
-            value = self._inbox.popleft()
-            evaluation = bool(value.get("evaluation", [0.0])[0])
-            if not evaluation and self._eval_returns and not self.done:
-                self._log_evaluation()
-            if value.get("valid", [1.0])[0] and (self.cfg.learn_from_evaluation or not evaluation):
-                self.agent.observe(value["obs"], value["action"], float(value["reward"][0]),
-                                   value["next_obs"], bool(value["terminated"][0]))
-            self._track_episode(value, evaluation)
 
     def _track_episode(self, value: dict[str, np.ndarray], evaluation: bool) -> None:
         episode = int(value.get("episode", [0])[0])
-        if self._episode is None or self._episode[0] != episode:
-            self._episode = (episode, 0.0)
-        self._episode = (episode, self._episode[1] + float(value["reward"][0]))
+        if self.episode is None or self.episode[0] != episode:
+            self.episode = (episode, 0.0)
+        self.episode = (episode, self.episode[1] + float(value["reward"][0]))
         if value["terminated"][0] or value.get("truncated", [0.0])[0]:
-            (self._eval_returns if evaluation else self._train_returns).append(self._episode[1])
-            self._episode = None
+            (self.eval_returns if evaluation else self.train_returns).append(self.episode[1])
+            self.episode = None
 
     def train(self) -> dict[str, float]:
-        """All training due for the transitions observed so far; refreshes the acting copy."""
-        with self._lock:
-            self._drain()
-            if self.agent.trained_steps == self.agent.env_steps:
-                return {}
-            metrics = self.agent.train()
-            self.metrics.update(metrics)
-            self._actor = self.agent.actor()
+        """All training due for the transitions observed so far."""
+        if self.agent.trained_steps == self.agent.env_steps:
+            return {}
+        metrics = self.agent.train()
+        self.metrics.update(metrics)
         return metrics
 
     def train_epochs(self, epochs: int) -> dict[str, float]:
         """`epochs` more epochs of training on the data already observed (offline training)."""
-        with self._lock:
-            self._drain()
-            metrics = self.agent.train_epochs(epochs)
-            self.metrics.update(metrics)
-            self._actor = self.agent.actor()
+        metrics = self.agent.train_epochs(epochs)
+        self.metrics.update(metrics)
         return metrics
 
     @property
     def pending(self) -> int:
-        """Transitions observed whose training is not done yet (queued ones included)."""
-        return len(self._inbox) + self.agent.env_steps - self.agent.trained_steps
+        """Transitions observed whose training is not done yet."""
+        return self.agent.env_steps - self.agent.trained_steps
 
     @property
     def done(self) -> bool:
@@ -222,47 +186,30 @@ class Learner:
     def finish(self) -> None:
         """Log a pending evaluation (unless `epochs` are done) and checkpoint (call when the run
         ends)."""
-        with self._lock:
-            self._drain()
-            if self._eval_returns and not self.done:
-                self._log_evaluation()
+        if self.eval_returns and not self.done:
+            self._log_evaluation()
         self.save()
 
     def _log_evaluation(self) -> None:
         """One CSV row and progress line per block of consecutive evaluation episodes."""
-        wall = self._wall_offset + time.monotonic() - self._started
         agent = self.agent
         # the epoch is the env node's (its training episodes, then this evaluation block), not
         # env_steps // epoch_length: steps without an action in time are not learned from
         row = {**self.metrics, "env_steps": agent.env_steps, "epoch": self.evaluations + 1,
-               "eval/return": float(np.mean(self._eval_returns)),
-               "eval/return_std": float(np.std(self._eval_returns)),
-               "train/episodes": len(self._train_returns),
-               "buffer/env": len(agent.env_buffer), "time/wall": wall,
-               "time/sps": agent.env_steps / max(wall, 1e-9)}
-        if self._train_returns:
-            row["train/return"] = float(np.mean(self._train_returns))
-        if hasattr(agent, "model_buffer"):
-            row["buffer/model"] = len(agent.model_buffer)
-        self.logger.log(row)
-        self.evaluations += 1
-        self._eval_returns, self._train_returns = [], []
+               "eval/return": float(np.mean(self.eval_returns)),
+               "eval/return_std": float(np.std(self.eval_returns)),
+               "train/episodes": len(self.train_returns), **agent.buffer_sizes()}
+        if self.train_returns:
+            row["train/return"] = float(np.mean(self.train_returns))
+        row = self.folder.log(row)
+        self.eval_returns, self.train_returns = [], []
         if not self.quiet:
             total = self.cfg.epochs * agent.cfg.epoch_length if self.cfg.epochs else 0
             progress_line(row, total)
 
     # -- checkpoints --------------------------------------------------------------------------
     def save(self) -> Path:
-        with self._lock:
-            self._drain()
-            wall = self._wall_offset + time.monotonic() - self._started
-            return checkpoint.save(self.run_dir, {
-                "learner_config": dataclasses.asdict(self.cfg),
-                "agent_config": to_dict(self.agent_cfg), "agent": self.agent.state_dict(),
-                "learner": {"metrics": self.metrics, "evaluations": self.evaluations,
-                            "episode": self._episode, "train_returns": self._train_returns,
-                            "eval_returns": self._eval_returns, "rejected": self.rejected,
-                            "wall": wall}})
+        return self.folder.save()
 
     @classmethod
     def resume(cls, source: str | Path, quiet: bool = False,
@@ -275,11 +222,8 @@ class Learner:
         unless its `keep_checkpoint_settings` (the checkpoint's are kept). `changes` replace
         config fields as they are (e.g. `epochs=`). CheckpointError for a file that is not a
         learner checkpoint."""
-        bundle = checkpoint.load(source)
-        if "learner_config" not in bundle:
-            raise checkpoint.CheckpointError(
-                f"{source}: not a learner checkpoint (no learner_config)")
-        saved = bundle["learner_config"]
+        bundle = RunFolder.load(source, cls.KIND)
+        saved = bundle["config"]["learner"]
         if requested is not None:
             ignored = _settings_differences(source, saved, requested)
             if ignored:
@@ -287,22 +231,11 @@ class Learner:
                             "; ".join(ignored))
             changes = {**{f: getattr(requested, f) for f in RESUME_TAKES}, **changes}
         cfg = LearnerConfig(**{**saved, "run_dir": str(source), **changes})
-        in_place = Path(cfg.run_dir).resolve() == Path(source).resolve()
-        learner = cls(cfg, from_dict(bundle["agent_config"]), quiet,
-                      keep_rows=bundle["learner"]["evaluations"] if in_place else None)
-        learner.agent.load_state_dict(bundle["agent"])
-        state = bundle["learner"]
-        learner.metrics, learner.evaluations = state["metrics"], state["evaluations"]
-        learner._episode = state["episode"]
-        learner._train_returns, learner._eval_returns = (state["train_returns"],
-                                                         state["eval_returns"])
-        learner.rejected, learner._wall_offset = state["rejected"], state["wall"]
-        learner._actor = learner.agent.actor()
-        return learner
+        return cls(cfg, from_dict(bundle["config"]["agent"]), quiet, resume=(bundle, source))
 
     @staticmethod
     def has_checkpoint(run_dir: str | Path) -> bool:
-        return (Path(run_dir) / checkpoint.FILENAME).exists()
+        return (Path(run_dir) / FILENAME).exists()
 
 
 def _settings_differences(source: str | Path, saved: dict[str, Any],
@@ -319,7 +252,7 @@ def _settings_differences(source: str | Path, saved: dict[str, Any],
 
     asked = {k: v for k, v in dataclasses.asdict(requested).items()
              if k not in (*RESUME_TAKES, "overrides") and not (k.endswith("_dim") and v == 0)}
-    return checkpoint.require_same(
+    return require_same(
         source, {**saved, "agent": agent(saved["overrides"])},
         {**asked, "agent": agent(requested.overrides)}, requested.keep_checkpoint_settings,
         "-p keep_checkpoint_settings:=true")

@@ -27,7 +27,21 @@ from typing import Any
 import numpy as np
 
 from mopac_core.agents import Actor
-from mopac_ros.learner.learning import Learner, LearnerConfig, act_or_explore
+from mopac_ros.learner.learning import Learner, LearnerConfig
+
+
+def act_or_explore(actor: Actor, obs: np.ndarray, warming_up: bool, deterministic: bool,
+                   rng: np.random.Generator) -> np.ndarray:
+    """The action in [-1, 1]^a for obs [o]: uniform random while `warming_up` (unless
+    `deterministic`, an evaluation), else the actor's. ValueError for an observation of the
+    wrong size or with a non-finite value, so it never reaches the policy."""
+    obs = np.asarray(obs, np.float32)
+    if obs.shape != (actor.obs_dim,) or not np.all(np.isfinite(obs)):
+        raise ValueError(f"observation must be {actor.obs_dim} finite values, "
+                         f"got shape {obs.shape}")
+    if warming_up and not deterministic:
+        return rng.uniform(-1.0, 1.0, actor.act_dim).astype(np.float32)
+    return np.clip(actor(obs, deterministic), -1.0, 1.0)
 
 
 def _status(learner: Learner) -> dict[str, Any]:
@@ -87,7 +101,6 @@ def _serve(conn, cfg_fields: dict[str, Any], init_from: str, niceness: int, plot
                         saves += 1
                     elif kind == "stop":
                         stopping = True
-                learner.ingest()
         except (EOFError, OSError):  # the acting process is gone
             learner.finish()
             return

@@ -107,7 +107,7 @@ def test_model_buffer_keeps_the_rounds_of_the_last_retained_epochs():
     assert len(agent.model_buffer) < agent.model_buffer.capacity
     newest = agent.model_buffer.all().obs[-agent.round_sizes[-1]:]
     resumed = make_agent(4, 1, cfg, termination_fn(ENV), seed=0)
-    resumed.load_state_dict(agent.state_dict())
+    resumed.parts().load_state_dict(agent.parts().state_dict())
     assert resumed.round_sizes == agent.round_sizes
     np.testing.assert_array_equal(resumed.model_buffer.all().obs[-len(newest):], newest)
 

@@ -86,6 +86,16 @@ def test_an_old_format_checkpoint_with_pickled_numpy_is_refused(tmp_path):
         checkpoint.load(tmp_path)
 
 
+def test_a_checkpoint_of_the_previous_layout_is_refused_in_one_line(tmp_path):
+    torch.save({"version": 2, "train_config": {}, "agent_config": {}, "agent": {}},
+               tmp_path / "checkpoint.pt")
+    with pytest.raises(checkpoint.CheckpointError) as refused:
+        Trainer.resume(tmp_path)
+    assert str(refused.value) == (
+        f"{tmp_path / 'checkpoint.pt'}: checkpoint version 2, this code reads version 3 only: "
+        "continue that run with the code that made it, or start a new one")
+
+
 def _flip_a_weight(path) -> bytes:
     """The file with one byte of its largest tensor record inverted."""
     with zipfile.ZipFile(path) as archive:
@@ -129,5 +139,5 @@ def test_the_checkpoint_holds_only_tensors_and_plain_python_values(tmp_path):
 
     bundle = torch.load(tmp_path / "checkpoint.pt", weights_only=True)
     check(bundle, "bundle")
-    assert isinstance(bundle["agent"]["env_buffer"]["obs"], torch.Tensor)
-    assert isinstance(bundle["trainer"]["env"]["mujoco"], torch.Tensor)
+    assert isinstance(bundle["state"]["agent"]["env_buffer"]["obs"], torch.Tensor)
+    assert isinstance(bundle["state"]["envs"]["env"]["mujoco"], torch.Tensor)

@@ -1,9 +1,10 @@
-"""The ROS-free learner core: validation, episode bookkeeping, acting while training, resume
-(keeping the log, refusing other settings), and the training process's start-up errors."""
+"""The ROS-free learner core: validation, episode bookkeeping, resume (keeping the log, refusing
+other settings and other loops' checkpoints), and the training process: acting and taking
+transitions while its child trains, its start-up errors."""
 
 import csv
 import dataclasses
-import threading
+import time
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ import pytest
 from mopac_core.checkpoint import CheckpointError
 from mopac_core.envs import make_env
 from mopac_core.plot import load_curve, plot_runs
+from mopac_core.trainer import Trainer
 from mopac_ros.learner.learning import Learner, LearnerConfig
 from mopac_ros.learner.training_process import TrainingProcess
 
@@ -37,7 +39,7 @@ def _feed(learner: Learner, steps: int, seed: int = 0, evaluation: bool = False,
     obs, _ = env.reset(seed=seed)
     episode = episode0
     for step in range(steps):
-        act = learner.act(obs, deterministic=evaluation)
+        act = learner.agent.act(obs, deterministic=evaluation)
         nxt, rew, term, trunc, _ = env.step(act)
         assert learner.observe({"obs": obs, "action": act, "reward": rew, "next_obs": nxt,
                                 "terminated": float(term), "truncated": float(trunc),
@@ -64,8 +66,8 @@ def test_malformed_transitions_are_rejected_and_counted(tmp_path, bad):
     assert not learner.observe(transition)
     assert learner.rejected == 1 and learner.pending == 0
     assert learner.observe(good) and learner.pending == 1
-    learner.train()  # inside the warm-up: moves the transition into D_env, no updates
-    assert learner.agent.env_steps == 1
+    learner.train()  # inside the warm-up: no updates
+    assert learner.agent.env_steps == 1 and learner.pending == 0
 
 
 def test_evaluation_episodes_stay_out_of_the_buffer_and_make_a_log_row(tmp_path):
@@ -84,27 +86,34 @@ def test_evaluation_episodes_stay_out_of_the_buffer_and_make_a_log_row(tmp_path)
 
 
 @pytest.mark.parametrize("algo", ["mopac", "mbrl"])
-def test_acting_and_observing_work_while_training_runs_in_another_thread(tmp_path, algo):
-    learner = _learner(tmp_path, algo=algo)
-    _feed(learner, 60)
-    learner.train()  # end of the warm-up: the policy (or planner) acts from now on
-    _feed(learner, 60, seed=1, episode0=10)
-    trainer = threading.Thread(target=learner.train)
-    trainer.start()
-    actions = [learner.act(np.zeros(4, np.float32)) for _ in range(20)]
-    trainer.join()
-    assert learner.pending == 0
-    assert all(a.shape == (1,) and np.all(np.abs(a) <= 1) for a in actions)
-    with learner._lock:  # as if a long training call were running: nothing waits for it
-        done = threading.Event()
-
-        def act_and_observe():
-            learner.act(np.zeros(4, np.float32))
-            _feed(learner, 5, seed=2, episode0=20)
-            done.set()
-        threading.Thread(target=act_and_observe).start()
-        assert done.wait(60), "act/observe blocked while training held the agent"
-    assert learner.pending == 5
+def test_the_training_process_acts_and_takes_transitions_while_its_child_trains(tmp_path,
+                                                                                  algo):
+    process = TrainingProcess(_config(tmp_path, algo), niceness=0, plot=False,
+                              log=lambda _: None)
+    env = make_env(TASK)
+    try:
+        for block, steps in enumerate((60, 60)):  # the warm-up, then steps the child trains on
+            obs, _ = env.reset(seed=block)
+            actions = []
+            for step in range(steps):
+                actions.append(process.act(obs))
+                nxt, rew, term, trunc, _ = env.step(actions[-1])
+                process.observe({"obs": obs, "action": actions[-1], "reward": rew,
+                                 "next_obs": nxt, "terminated": float(term),
+                                 "truncated": float(trunc), "step": step, "episode": block})
+                obs = env.reset()[0] if term or trunc else nxt
+            assert all(a.shape == (1,) and np.all(np.abs(a) <= 1) for a in actions)
+            deadline = time.monotonic() + 300
+            while (process.status["env_steps"], process.status["pending_steps"]) != (
+                    60 * (block + 1), 0):
+                assert time.monotonic() < deadline, process.status
+                time.sleep(0.05)
+        assert not process.status["warming_up"] and process.status["updates"] > 0
+        with pytest.raises(ValueError, match="4 finite values"):
+            process.act(np.full(4, np.nan))
+    finally:
+        process.stop()
+    assert (tmp_path / "run" / "checkpoint.pt").exists()
 
 
 def test_resume_continues_with_identical_state(tmp_path):
@@ -116,7 +125,7 @@ def test_resume_continues_with_identical_state(tmp_path):
     resumed = Learner.resume(tmp_path / "run", quiet=True)
     assert resumed.agent.env_steps == learner.agent.env_steps
     obs = np.linspace(-0.1, 0.1, 4).astype(np.float32)
-    np.testing.assert_array_equal(resumed.act(obs, True), learner.act(obs, True))
+    np.testing.assert_array_equal(resumed.agent.act(obs, True), learner.agent.act(obs, True))
     moved = Learner.resume(tmp_path / "run", quiet=True, run_dir=str(tmp_path / "next"))
     assert moved.run_dir == tmp_path / "next" and moved.agent.env_steps == 67
 
@@ -132,7 +141,6 @@ def _epoch(learner: Learner, index: int, invalid: int = 0) -> None:
     _feed(learner, 50, seed=index, episode0=100 * index, invalid=invalid)
     learner.train()
     _feed(learner, 30, seed=1000 + index, evaluation=True, episode0=100 * index + 50)
-    learner.ingest()
 
 
 def test_the_epoch_logged_counts_evaluations_when_steps_had_no_action(tmp_path):
@@ -159,8 +167,8 @@ def test_three_resumes_keep_every_row_of_the_log_and_the_curve(tmp_path):
     learner = Learner.resume(run, quiet=True, requested=cfg)
     _epoch(learner, 3)
     learner.save()
-    _feed(learner, 1, seed=9, episode0=900)
-    learner.ingest()  # epoch 4's row is logged, then the learner is killed before saving
+    _feed(learner, 1, seed=9, episode0=900)  # epoch 4's row is logged, then the learner is
+    # killed before saving
     assert [int(r["epoch"]) for r in _rows(run)] == [1, 2, 3, 4]
     learner = Learner.resume(run, quiet=True, requested=cfg)  # third resume
     learner.finish()  # logs epoch 4 again from the checkpoint's evaluation returns
@@ -197,6 +205,13 @@ def test_a_resume_with_other_settings_is_refused_unless_asked(tmp_path):
     assert (kept.cfg.algo, kept.cfg.task, kept.agent_cfg.mpr.num_samples) == (
         "sac", TASK, 4)
     assert kept.agent.env_steps == 60
+
+
+def test_a_checkpoint_of_the_other_loop_is_refused(tmp_path):
+    _learner(tmp_path).save()
+    with pytest.raises(CheckpointError) as refused:
+        Trainer.resume(tmp_path / "run")
+    assert str(refused.value) == f"{tmp_path / 'run'}: a learner checkpoint, not a trainer one"
 
 
 def test_the_training_process_reports_a_bad_checkpoint_in_one_message(tmp_path):

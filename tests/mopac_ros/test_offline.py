@@ -57,9 +57,8 @@ def test_offline_training_follows_the_online_schedule(tmp_path):
     assert result.checkpoint == tmp_path / "sac"
     resumed = Learner.resume(result.checkpoint, quiet=True)
     obs = np.zeros(OBS_DIM)
-    np.testing.assert_allclose(resumed.act(obs, deterministic=True),
-                               result.learner.agent.actor()(obs.astype(np.float32), True),
-                               atol=1e-6)
+    np.testing.assert_array_equal(resumed.agent.act(obs, deterministic=True),
+                                  result.learner.agent.act(obs, deterministic=True))
 
     with pytest.raises(McapLogError, match="already has a checkpoint"):
         train_offline([run], LearnerConfig(algo="sac", run_dir=str(tmp_path / "sac"),

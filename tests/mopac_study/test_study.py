@@ -39,7 +39,7 @@ def _rows(run) -> list[dict[str, str]]:
 def _checkpoint_steps(run) -> int:
     if not (run / "checkpoint.pt").exists():
         return 0
-    return checkpoint.load(run)["agent"]["env_steps"]  # os.replace: never half-written
+    return checkpoint.load(run)["state"]["agent"]["counts"]["env_steps"]  # never half-written
 
 
 def test_study_writes_results_and_resumes_after_a_kill(tmp_path):
