@@ -34,7 +34,8 @@ def _learner(tmp_path, algo="sac", **kw) -> Learner:
 
 def _feed(learner: Learner, steps: int, seed: int = 0, evaluation: bool = False,
           episode0: int = 0, invalid: int = 0) -> None:
-    """`steps` transitions of the task, the first `invalid` marked as having had no action."""
+    """`steps` transitions of the task, the first `invalid` marked as having had no action; the
+    last one ends its episode (as the env node's episode limit does)."""
     env = make_env(TASK)
     obs, _ = env.reset(seed=seed)
     episode = episode0
@@ -42,7 +43,8 @@ def _feed(learner: Learner, steps: int, seed: int = 0, evaluation: bool = False,
         act = learner.agent.act(obs, deterministic=evaluation)
         nxt, rew, term, trunc, _ = env.step(act)
         assert learner.observe({"obs": obs, "action": act, "reward": rew, "next_obs": nxt,
-                                "terminated": float(term), "truncated": float(trunc),
+                                "terminated": float(term),
+                                "truncated": float(trunc or step == steps - 1),
                                 "step": step, "episode": episode,
                                 "evaluation": float(evaluation),
                                 "valid": float(step >= invalid)})
@@ -108,7 +110,7 @@ def test_the_training_process_acts_and_takes_transitions_while_its_child_trains(
                     60 * (block + 1), 0):
                 assert time.monotonic() < deadline, process.status
                 time.sleep(0.05)
-        assert not process.status["warming_up"] and process.status["updates"] > 0
+        assert not process.status["warming_up"] and "model/holdout_mse" in process.status
         with pytest.raises(ValueError, match="4 finite values"):
             process.act(np.full(4, np.nan))
     finally:
