@@ -161,7 +161,7 @@ def _require_asked_settings(learner: Learner, cfg: LearnerConfig, asked: Collect
     --resume` checks its options: overrides by the settings they change on the checkpoint's
     agent config. CheckpointError naming the differences unless `cfg.keep_checkpoint_settings`
     (then they are logged and the checkpoint's kept)."""
-    from mopac_core.checkpoint import require_same
+    from mopac_core.run_folder import require_same
     from mopac_core.config import apply_override, from_dict, to_dict
 
     requested = {k: getattr(cfg, k) for k in asked if k != "overrides"}
