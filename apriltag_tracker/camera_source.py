@@ -38,7 +38,8 @@ class SourceConfig:
 
     source: str = "0"
     """Device index ("0"), device path ("/dev/video0"), video file, folder of images, or
-    "synthetic"."""
+    "synthetic" (dry run); the tracker node's default, empty, subscribes to /camera/image_raw and
+    /camera/camera_info instead."""
     width: int = 0
     """Frame width (px); 0 keeps the source's own. Frames of another size are resized."""
     height: int = 0

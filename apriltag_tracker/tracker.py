@@ -13,19 +13,12 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import fields
+from dataclasses import dataclass, field
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import InvalidParameterTypeException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Bool
 
@@ -46,68 +39,61 @@ from apriltag_tracker.pipeline import ObjectTracker, PipelineConfig
 from apriltag_tracker.pose_filter import PoseFilterConfig
 from apriltag_tracker.tracker_stats import TrackerStats
 from apriltag_tracker.transforms import pose_from_vector, pose_to_vector
-
-NODE_PARAMETERS: dict[str, tuple[object, str]] = {
-    "source": ("", "camera device index/path, video file, image folder or `synthetic` (dry "
-                   "run); empty: subscribe to /camera/image_raw and /camera/camera_info"),
-    "calibration_file": ("", "camera_info YAML (intrinsics, optional camera_in_palm); needed "
-                             "with a camera `source`, optional with the topics (camera_info "
-                             "wins)"),
-    "camera_in_palm": (Parameter.Type.DOUBLE_ARRAY, "pose of the camera optical frame in the "
-                       "palm frame: x y z qx qy qz qw (m); overrides the calibration file's"),
-    "tag_in_object": (Parameter.Type.DOUBLE_ARRAY, "pose of each tag in the object frame, 7 "
-                      "numbers (x y z qx qy qz qw) per id of tag_ids, in that order"),
-    "undistort": (True, "undistort frames before detection"),
-    "palm_axis": ([0.0, 0.0, 1.0], "axis of the palm angle, in the output frame"),
-    "angle_reference": ([1.0, 0.0, 0.0], "object direction whose turn is the palm angle"),
-    "image_reliable": (False, "subscribe to /camera/image_raw reliable (the publisher must be "
-                       "reliable too) instead of best effort; see docs/calibration.md"),
-    "publish_annotated": (True, "publish /apriltag/image_annotated"),
-    "camera_frame_id": ("camera_optical_frame", "frame of poses without camera_in_palm (own "
-                        "source; with topics the image's frame_id is used)"),
-    "palm_frame_id": ("palm", "frame of poses when camera_in_palm is known"),
-    "frame_timeout": (2.0, "no frame for this long (s) is reported as a camera fault"),
-    "retry_interval": (1.0, "seconds between attempts to reopen a failed camera"),
-    "diagnostics_period": (1.0, "seconds between /diagnostics messages"),
-}
-SOURCE_PARAMETERS = {"width": "frame width (px), 0 = the source's own",
-                     "height": "frame height (px), 0 = the source's own",
-                     "fps": "device frame rate or file replay rate (Hz), 0 = the file's own",
-                     "loop": "replay a video file or image folder in a loop"}
-DETECTOR_PARAMETERS = {
-    "family": "AprilTag family (one)", "tag_ids": "ids of the object's tags ([] = any)",
-    "tag_size": "edge of the black square (m)", "quad_decimate": "detector decimation",
-    "nthreads": "detector threads", "quad_sigma": "blur before the quad search (px)",
-    "decode_sharpening": "decode sharpening",
-    "min_decision_margin": "smallest accepted decode margin",
-    "refine_corners": "refine corners by edge line fits",
-    "ambiguity_px": "keep the second pose solution below this RMS reprojection error (px)"}
-FILTER_PARAMETERS = {
-    "max_speed": "largest plausible object speed (m/s)",
-    "max_angular_speed": "largest plausible angular speed (rad/s)",
-    "position_margin": "jump always allowed (m)", "angle_margin": "turn always allowed (rad)",
-    "reacquire_after": "rejected frames in a row before the track restarts",
-    "forget_after": "seconds unseen after which the next pose starts a new track"}
+from ros_support import topics
+from ros_support.node import SafeNode, declare_config, run
 
 
-class TrackerNode(Node):
+@dataclass
+class TrackerConfig:
+    """The tracker node's own parameters (besides SourceConfig, DetectorConfig and
+    PoseFilterConfig, whose fields are parameters too)."""
+
+    calibration_file: str = ""
+    """camera_info YAML (intrinsics, optional camera_in_palm); needed with a camera `source`,
+    optional with the topics (camera_info wins)"""
+    camera_in_palm: list[float] = field(default_factory=list)
+    """pose of the camera optical frame in the palm frame: x y z qx qy qz qw (m); overrides the
+    calibration file's"""
+    tag_in_object: list[float] = field(default_factory=list)
+    """pose of each tag in the object frame, 7 numbers (x y z qx qy qz qw) per id of tag_ids, in
+    that order"""
+    undistort: bool = True
+    """undistort frames before detection"""
+    palm_axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])
+    """axis of the palm angle, in the output frame"""
+    angle_reference: list[float] = field(default_factory=lambda: [1.0, 0.0, 0.0])
+    """object direction whose turn is the palm angle"""
+    image_reliable: bool = False
+    """subscribe to /camera/image_raw reliable (the publisher must be reliable too) instead of
+    best effort; see docs/calibration.md"""
+    publish_annotated: bool = True
+    """publish /apriltag/image_annotated"""
+    camera_frame_id: str = "camera_optical_frame"
+    """frame of poses without camera_in_palm (own source; with topics the image's frame_id is
+    used)"""
+    palm_frame_id: str = "palm"
+    """frame of poses when camera_in_palm is known"""
+    frame_timeout: float = 2.0
+    """no frame for this long (s) is reported as a camera fault"""
+    retry_interval: float = 1.0
+    """seconds between attempts to reopen a failed camera"""
+    diagnostics_period: float = 1.0
+    """seconds between /diagnostics messages"""
+
+
+class TrackerNode(SafeNode):
     """Publishes the object pose from each camera frame; the work is in ObjectTracker."""
 
     def __init__(self) -> None:
         super().__init__("apriltag_tracker")
-        for name, (default, text) in NODE_PARAMETERS.items():
-            # `source` may be given as a device index (-p source:=0 is an integer).
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=text, dynamic_typing=name == "source"))
-        self.source_config = SourceConfig(source=str(self._param("source")),
-                                          **self._declare_group(SourceConfig(), SOURCE_PARAMETERS))
+        self.cfg = cfg = declare_config(self, TrackerConfig)
+        self.source_config = declare_config(self, SourceConfig, defaults=SourceConfig(source=""))
+        detector = declare_config(self, DetectorConfig)
         self.pipeline_config = PipelineConfig(
-            detector=DetectorConfig(**self._declare_group(DetectorConfig(), DETECTOR_PARAMETERS)),
-            pose_filter=PoseFilterConfig(**self._declare_group(PoseFilterConfig(),
-                                                               FILTER_PARAMETERS)),
-            tag_in_object=self._tag_poses(), undistort=self._param("undistort"),
-            palm_axis=list(self._param("palm_axis")),
-            angle_reference=list(self._param("angle_reference")))
+            detector=detector, pose_filter=declare_config(self, PoseFilterConfig),
+            tag_in_object=_tag_poses(cfg.tag_in_object, detector.tag_ids),
+            undistort=cfg.undistort, palm_axis=cfg.palm_axis,
+            angle_reference=cfg.angle_reference)
         self.own_source = bool(self.source_config.source)
         self.file_calibration = self._file_calibration()
         self.tracker: ObjectTracker | None = None
@@ -115,77 +101,45 @@ class TrackerNode(Node):
             self.tracker = ObjectTracker(self.pipeline_config, self.file_calibration)
         elif self.own_source:
             raise CalibrationError("an own camera source needs `calibration_file`")
-        self.stats = TrackerStats(self._param("frame_timeout"))
+        self.stats = TrackerStats(cfg.frame_timeout)
         self._lock = threading.Lock()
 
-        self.pose_pub = self.create_publisher(PoseStamped, "/object/pose", 10)
-        self.visible_pub = self.create_publisher(Bool, "/object/visible", 10)
-        self.annotated_pub = (self.create_publisher(Image, "/apriltag/image_annotated", 1)
-                              if self._param("publish_annotated") else None)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(self._param("diagnostics_period"), self.publish_diagnostics)
+        self.pose_pub = self.create_publisher(PoseStamped, topics.OBJECT_POSE, topics.EVENT_QOS)
+        self.visible_pub = self.create_publisher(Bool, topics.OBJECT_VISIBLE, topics.EVENT_QOS)
+        self.annotated_pub = (self.create_publisher(Image, topics.ANNOTATED_IMAGE,
+                                                    topics.DEBUG_IMAGE_QOS)
+                              if cfg.publish_annotated else None)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                                     topics.EVENT_QOS)
+        self.create_timer(cfg.diagnostics_period, self.publish_diagnostics)
         self._stop = threading.Event()
         self._capture_thread: threading.Thread | None = None
         if self.own_source:
             self._capture_thread = threading.Thread(target=self._capture_loop, daemon=True)
             self._capture_thread.start()
         else:
-            image_qos = (QoSProfile(depth=2, reliability=ReliabilityPolicy.RELIABLE)
-                         if self._param("image_reliable") else qos_profile_sensor_data)
-            self.create_subscription(Image, "/camera/image_raw", self.on_image, image_qos)
-            self.create_subscription(CameraInfo, "/camera/camera_info", self.on_camera_info,
-                                     qos_profile_sensor_data)
+            image_qos = topics.RELIABLE_IMAGE_QOS if cfg.image_reliable else topics.SENSOR_QOS
+            self.create_subscription(Image, topics.CAMERA_IMAGE, self.on_image, image_qos)
+            self.create_subscription(CameraInfo, topics.CAMERA_INFO, self.on_camera_info,
+                                     topics.SENSOR_QOS)
         self.get_logger().info(
             f"tracking {self.pipeline_config.detector.family} ids "
             f"{self.pipeline_config.detector.tag_ids} from "
-            f"{self.source_config.source if self.own_source else '/camera/image_raw'}")
+            f"{self.source_config.source if self.own_source else topics.CAMERA_IMAGE}")
 
     # ---- parameters -------------------------------------------------------------------
-    def _param(self, name: str):
-        return self.get_parameter(name).value
-
-    def _optional_array(self, name: str) -> list[float]:
-        """A double-array parameter without a default: [] when not set."""
-        try:
-            return list(self.get_parameter(name).value)
-        except ParameterUninitializedException:
-            return []
-
-    def _declare_group(self, defaults: object, descriptions: dict[str, str]) -> dict:
-        values = {}
-        for f in fields(defaults):
-            if f.name in descriptions:
-                default = getattr(defaults, f.name)
-                self.declare_parameter(f.name, default,
-                                       ParameterDescriptor(description=descriptions[f.name]))
-                values[f.name] = self._param(f.name)
-        return values
-
-    def _tag_poses(self) -> dict[int, np.ndarray]:
-        values = self._optional_array("tag_in_object")
-        if not values:
-            return {}
-        ids = list(self.get_parameter("tag_ids").value)
-        if len(values) != 7 * len(ids):
-            raise ValueError(f"tag_in_object needs 7 numbers per tag id ({len(ids)} ids), "
-                             f"got {len(values)}")
-        return {tag_id: pose_from_vector(values[7 * i: 7 * i + 7])
-                for i, tag_id in enumerate(ids)}
-
     def _file_calibration(self) -> CameraCalibration | None:
-        path = self._param("calibration_file")
+        path = self.cfg.calibration_file
         calibration = load_calibration(path) if path else None
         if calibration is None and self.source_config.source == SYNTHETIC:
             calibration = SyntheticSource.calibration_for(self.source_config)
-        override = self._optional_array("camera_in_palm")
-        if override and calibration is not None:
-            calibration.camera_in_palm = pose_from_vector(override)
+        if self.cfg.camera_in_palm and calibration is not None:
+            calibration.camera_in_palm = pose_from_vector(self.cfg.camera_in_palm)
         return calibration
 
     def _camera_in_palm(self) -> np.ndarray | None:
-        override = self._optional_array("camera_in_palm")
-        if override:
-            return pose_from_vector(override)
+        if self.cfg.camera_in_palm:
+            return pose_from_vector(self.cfg.camera_in_palm)
         return None if self.file_calibration is None else self.file_calibration.camera_in_palm
 
     # ---- inputs -----------------------------------------------------------------------
@@ -219,14 +173,14 @@ class TrackerNode(Node):
             self.get_logger().warning(f"dropped image: {err}", throttle_duration_sec=5.0)
             return
         stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        frame_id = msg.header.frame_id or self._param("camera_frame_id")
+        frame_id = msg.header.frame_id or self.cfg.camera_frame_id
         self._track(gray, stamp if stamp > 0 else received, msg.header.stamp, frame_id,
                     received)
 
     def _capture_loop(self) -> None:
         """Own source: read frames, reopening the camera after any failure."""
         source: CameraSource | None = None
-        retry = float(self._param("retry_interval"))
+        retry = self.cfg.retry_interval
         while not self._stop.is_set():
             if source is None:
                 try:
@@ -255,8 +209,7 @@ class TrackerNode(Node):
             gray = image if image.ndim == 2 else to_gray(image, "bgr8")
             seconds = int(frame.stamp)
             stamp_msg = Time(sec=seconds, nanosec=int((frame.stamp - seconds) * 1e9))
-            self._track(gray, frame.stamp, stamp_msg, self._param("camera_frame_id"),
-                        frame.stamp)
+            self._track(gray, frame.stamp, stamp_msg, self.cfg.camera_frame_id, frame.stamp)
         if source is not None:
             source.close()
 
@@ -281,8 +234,7 @@ class TrackerNode(Node):
         if result.visible:
             msg = PoseStamped()
             msg.header.stamp = stamp_msg
-            msg.header.frame_id = self._param("palm_frame_id") if tracker.output_in_palm \
-                else frame_id
+            msg.header.frame_id = self.cfg.palm_frame_id if tracker.output_in_palm else frame_id
             x, y, z, qx, qy, qz, qw = (float(v) for v in pose_to_vector(result.pose))
             msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
             o = msg.pose.orientation
@@ -308,13 +260,13 @@ class TrackerNode(Node):
         report = self.stats.report()
         status = DiagnosticStatus(level=report.level, name="apriltag_tracker: camera",
                                   message=report.message,
-                                  hardware_id=self.source_config.source or "/camera/image_raw")
+                                  hardware_id=self.source_config.source or topics.CAMERA_IMAGE)
         status.values = [KeyValue(key=k, value=v) for k, v in report.values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self.diagnostics_pub.publish(array)
 
-    def stop_capture(self) -> None:
+    def make_safe(self) -> None:
         """End the capture thread and release the camera."""
         self._stop.set()
         if self._capture_thread is not None:
@@ -328,22 +280,18 @@ def _same_intrinsics(a: CameraCalibration, b: CameraCalibration) -> bool:
             and np.allclose(a.projection, b.projection))
 
 
+def _tag_poses(values: list[float], ids: list[int]) -> dict[int, np.ndarray]:
+    """T_object_tag per tag id from `tag_in_object` (7 numbers per id of `ids`; [] = none)."""
+    if not values:
+        return {}
+    if len(values) != 7 * len(ids):
+        raise ValueError(f"tag_in_object needs 7 numbers per tag id ({len(ids)} ids), "
+                         f"got {len(values)}")
+    return {tag_id: pose_from_vector(values[7 * i: 7 * i + 7]) for i, tag_id in enumerate(ids)}
+
+
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrackerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (CalibrationError, ValueError, InvalidParameterTypeException) as err:
-        rclpy.logging.get_logger("apriltag_tracker").fatal(f"cannot start: {err}")
-        raise SystemExit(1) from err
-    finally:
-        if node is not None:
-            node.stop_capture()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    run("apriltag_tracker", TrackerNode, args)
 
 
 if __name__ == "__main__":

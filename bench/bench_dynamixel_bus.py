@@ -110,7 +110,7 @@ def node_process(seconds: float) -> dict[str, float]:
     from std_msgs.msg import Bool
     from std_srvs.srv import SetBool
 
-    from openhand_driver.hand_driver import ESTOP_QOS
+    from ros_support.topics import LATCHED_QOS
 
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "10"))
@@ -152,7 +152,7 @@ def node_process(seconds: float) -> dict[str, float]:
             while time.perf_counter() - t0 < seconds:
                 executor.spin_once(timeout_sec=0.1)
             wall, cpu = time.perf_counter() - t0, _proc_cpu(proc.pid) - cpu0
-            estop = node.create_publisher(Bool, "/estop", ESTOP_QOS)
+            estop = node.create_publisher(Bool, "/estop", LATCHED_QOS)
             enable = node.create_client(SetBool, "/hand/enable")
             while not (estop.get_subscription_count() and enable.service_is_ready()):
                 executor.spin_once(timeout_sec=0.1)

@@ -20,14 +20,13 @@ from std_srvs.srv import SetBool
 
 from ros_support.executor import BackgroundExecutor
 from ros_support.node import call_service
-
-SERVICE = "/hand/enable"
+from ros_support.topics import HAND_ENABLE
 
 
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m bringup enable",
-        description=f"Switch the hand's torque on (or off) through {SERVICE}.")
+        description=f"Switch the hand's torque on (or off) through {HAND_ENABLE}.")
     p.add_argument("--off", action="store_true", help="switch torque off instead")
     p.add_argument("--timeout", type=float, default=30.0,
                    help="s to wait for the service and its reply (default 30)")
@@ -40,16 +39,16 @@ def enable(on: bool, timeout: float) -> tuple[bool, str]:
                              start_parameter_services=False)
     executor = BackgroundExecutor(node, threads=1)
     try:
-        client = node.create_client(SetBool, SERVICE)
+        client = node.create_client(SetBool, HAND_ENABLE)
         deadline = time.monotonic() + timeout
         if not client.wait_for_service(timeout_sec=timeout):
-            return False, (f"no {SERVICE} within {timeout:g} s (is the hand driver or the sim "
+            return False, (f"no {HAND_ENABLE} within {timeout:g} s (is the hand driver or the sim "
                            f"running in ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}?)")
         # idempotent, so resent while no reply comes (a request can be lost in discovery)
         reply = call_service(client, SetBool.Request(data=on),
                              max(deadline - time.monotonic(), 1.0), resend_after=2.0)
         if reply is None:
-            return False, f"no reply from {SERVICE} within {timeout:g} s"
+            return False, f"no reply from {HAND_ENABLE} within {timeout:g} s"
         return reply.success, reply.message
     finally:
         executor.stop()
@@ -67,7 +66,7 @@ def main(argv: list[str]) -> int:
         return 1
     finally:
         rclpy.try_shutdown()
-    request = f"{SERVICE} {str(not args.off).lower()}"
+    request = f"{HAND_ENABLE} {str(not args.off).lower()}"
     if ok:
         print(f"{request}: {message}")
         return 0

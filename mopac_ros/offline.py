@@ -32,12 +32,12 @@ import numpy as np
 
 from mopac_ros import segments
 from mopac_ros.recorder.mcap_log import McapLogError, RunReader, adapted_qos, reindex
+from ros_support.topics import TRANSITION
 
 if TYPE_CHECKING:  # torch is imported only for training, not for replay or reindex
     from mopac_ros.learner.learning import Learner, LearnerConfig
 
 log = logging.getLogger(__name__)
-TRANSITION_TOPIC = "/mopac/transition"
 
 
 @dataclass
@@ -51,7 +51,7 @@ class LoadStats:
 
 
 def read_transitions(runs: Iterable[str | Path], stats: LoadStats | None = None,
-                     topic: str = TRANSITION_TOPIC) -> Iterator[dict[str, np.ndarray]]:
+                     topic: str = TRANSITION) -> Iterator[dict[str, np.ndarray]]:
     """The segments of every transition message of `runs`, in order; a malformed message is
     logged, noted in `stats.malformed` and skipped."""
     stats = stats if stats is not None else LoadStats()
@@ -94,7 +94,7 @@ def train_offline(runs: Sequence[str | Path], cfg: LearnerConfig, epochs: int = 
     transitions = read_transitions(runs, stats)
     first = next(transitions, None)
     if first is None:
-        raise McapLogError(f"no usable {TRANSITION_TOPIC} messages in {list(map(str, runs))}")
+        raise McapLogError(f"no usable {TRANSITION} messages in {list(map(str, runs))}")
     if resume:
         learner = Learner.resume(cfg.run_dir, quiet=quiet)
     else:

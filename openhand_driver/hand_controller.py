@@ -23,7 +23,7 @@ from openhand_driver.motors import (
     clip_goals,
     current_units_to_amps,
 )
-from ros_support.params import param
+from ros_support.params import bounded
 from ros_support.report import ERROR, OK, WARN, StatusReport
 
 
@@ -31,19 +31,20 @@ from ros_support.report import ERROR, OK, WARN, StatusReport
 class HandConfig:
     """Behaviour of the hand driver (the motor table is passed separately)."""
 
-    current_limit: float = param(0.92, "A; Current Limit register (0.4 of the 2.3 A stall)",
-                                 low=0.0, high=MAX_CURRENT_LIMIT)
-    overload_current: float = param(0.8, "A; |current| above this counts as overload",
-                                    low=0.0, high=MAX_CURRENT_LIMIT)
-    overload_time: float = param(0.3, "s of overload before the goal is re-targeted to the "
-                                      "present position", low=0.0)
-    command_timeout: float = param(1.0, "s after the last command before timeout_action "
-                                        "(armed by the first command after enabling)")
-    timeout_action: str = param("hold", "on command timeout: hold (goal := present position) "
-                                        "or torque_off")
-    bus_watchdog: float = param(0.5, "s; servos stop by themselves when the bus goes quiet "
-                                     "this long (0 = off)", low=0.0, high=MAX_BUS_WATCHDOG)
-    health_period: float = param(1.0, "s between reads of error status, voltage, temperature")
+    current_limit: float = bounded(0.92, low=0.0, high=MAX_CURRENT_LIMIT)
+    """A; Current Limit register (0.4 of the 2.3 A stall)"""
+    overload_current: float = bounded(0.8, low=0.0, high=MAX_CURRENT_LIMIT)
+    """A; |current| above this counts as overload"""
+    overload_time: float = bounded(0.3, low=0.0)
+    """s of overload before the goal is re-targeted to the present position"""
+    command_timeout: float = 1.0
+    """s after the last command before timeout_action (armed by the first command after enabling)"""
+    timeout_action: str = "hold"
+    """on command timeout: hold (goal := present position) or torque_off"""
+    bus_watchdog: float = bounded(0.5, low=0.0, high=MAX_BUS_WATCHDOG)
+    """s; servos stop by themselves when the bus goes quiet this long (0 = off)"""
+    health_period: float = 1.0
+    """s between reads of error status, voltage, temperature"""
 
     def __post_init__(self) -> None:
         if self.timeout_action not in ("hold", "torque_off"):

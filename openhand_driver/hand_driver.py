@@ -13,10 +13,10 @@ and SIGTERM.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
@@ -24,22 +24,29 @@ from std_srvs.srv import SetBool, Trigger
 from openhand_driver.bus_params import declare_motor, open_bus
 from openhand_driver.hand_controller import HandConfig, HandController
 from openhand_driver.motors import default_hand
-from ros_support.node import declare, declare_config, diagnostics, run
+from ros_support import topics
+from ros_support.node import SafeNode, declare_config, diagnostics, run
+from ros_support.params import bounded
 
-COMMAND_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
-ESTOP_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE,
-                       durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-TORQUE_QOS = ESTOP_QOS
-"""QoS of /hand/torque_enabled (latched: a late subscriber gets the present state)."""
+
+@dataclass
+class HandDriverConfig:
+    """The hand driver node's own parameters (besides HandConfig, the motors and the bus)."""
+
+    rate: float = bounded(100.0, low=50.0)
+    """Hz, bus cycles and joint state messages; at least 50 Hz"""
+    enable_on_start: bool = True
+    """torque on (holding the present pose) once set up"""
+    diagnostics_period: float = 0.5
+    """s between /diagnostics"""
 
 
 class TorqueStatePublisher:
-    """/hand/torque_enabled (std_msgs/Bool, TORQUE_QOS) of a hand node (the driver, the sim):
-    `update` with the torque state on start and after anything that may change it; it publishes
-    only changes."""
+    """/hand/torque_enabled of a hand node (the driver, the sim): `update` with the torque state
+    on start and after anything that may change it; it publishes only changes."""
 
     def __init__(self, node: Node) -> None:
-        self._pub = node.create_publisher(Bool, "/hand/torque_enabled", TORQUE_QOS)
+        self._pub = node.create_publisher(Bool, topics.HAND_TORQUE_ENABLED, topics.LATCHED_QOS)
         self._published: bool | None = None
 
     def update(self, enabled: bool) -> None:
@@ -48,38 +55,36 @@ class TorqueStatePublisher:
             self._pub.publish(Bool(data=enabled))
 
 
-class HandDriverNode(Node):
+class HandDriverNode(SafeNode):
     """Thin ROS shell around `HandController`."""
 
     def __init__(self) -> None:
         super().__init__("hand_driver")
         motors = [declare_motor(self, m) for m in default_hand()]
         config = declare_config(self, HandConfig)
-        rate = declare(self, "rate", 100.0, "Hz, bus cycles and joint state messages (>= 50)")
-        if rate < 50.0:
-            raise ValueError(f"rate must be at least 50 Hz, not {rate}")
-        enable_on_start = declare(self, "enable_on_start", True,
-                                  "torque on (holding the present pose) once set up")
-        diagnostics_period = declare(self, "diagnostics_period", 0.5, "s between /diagnostics")
+        node_cfg = declare_config(self, HandDriverConfig)
         self.bus, self.emulator = open_bus(self, [m.servo_id for m in motors])
         self.hand = HandController(self.bus, motors, config, log=self.get_logger().warning)
         for fault in self.hand.setup():
             self.get_logger().error(f"set-up: {fault}")
 
-        self.joint_pub = self.create_publisher(JointState, "/hand/joint_states",
-                                               qos_profile_sensor_data)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.joint_pub = self.create_publisher(JointState, topics.HAND_JOINT_STATES,
+                                               topics.SENSOR_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              topics.EVENT_QOS)
         self.torque_state = TorqueStatePublisher(self)
-        self.create_subscription(JointState, "/hand/command", self.on_command, COMMAND_QOS)
-        self.create_subscription(Bool, "/estop", self.on_estop, ESTOP_QOS)
-        self.create_service(SetBool, "/hand/enable", self.on_enable)
-        self.create_service(Trigger, "/hand/reboot", self.on_reboot)
-        self.create_timer(1.0 / rate, self.on_cycle)
-        self.create_timer(diagnostics_period, self.on_diagnostics)
-        if enable_on_start:  # last: nothing after it can fail and leave torque on unattended
+        self.create_subscription(JointState, topics.HAND_COMMAND, self.on_command,
+                                 topics.COMMAND_QOS)
+        self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.LATCHED_QOS)
+        self.create_service(SetBool, topics.HAND_ENABLE, self.on_enable)
+        self.create_service(Trigger, topics.HAND_REBOOT, self.on_reboot)
+        self.create_timer(1.0 / node_cfg.rate, self.on_cycle)
+        self.create_timer(node_cfg.diagnostics_period, self.on_diagnostics)
+        # last: nothing after it can fail and leave torque on unattended
+        if node_cfg.enable_on_start:
             self.get_logger().info(self.hand.enable(True, time.monotonic())[1])
         self.torque_state.update(self.hand.enabled)
-        self.get_logger().info(f"hand driver on {self.bus.port_name} at {rate:.0f} Hz")
+        self.get_logger().info(f"hand driver on {self.bus.port_name} at {node_cfg.rate:.0f} Hz")
 
     def on_cycle(self) -> None:
         state = self.hand.cycle(time.monotonic())

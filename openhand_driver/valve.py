@@ -19,7 +19,6 @@ from openhand_driver.bus import DynamixelBus, ServoSetup
 from openhand_driver.faults import Fault
 from openhand_driver.motors import COUNTS_PER_REV, Motor, amps_to_current_units
 from openhand_driver.unwrap import Unwrapper
-from ros_support.params import param
 from ros_support.report import ERROR, OK, WARN, StatusReport
 
 COUNTS_S_PER_VELOCITY_UNIT = 0.229 / 60.0 * COUNTS_PER_REV
@@ -29,10 +28,14 @@ COUNTS_S_PER_VELOCITY_UNIT = 0.229 / 60.0 * COUNTS_PER_REV
 class ValveConfig:
     """Homing of the valve servo."""
 
-    home_angle: float = param(0.0, "rad, start angle the home service drives the valve to")
-    home_timeout: float = param(5.0, "s allowed for homing before it fails")
-    home_tolerance: float = param(0.03, "rad, homing ends within this of the start angle")
-    home_current_limit: float = param(0.5, "A, Current Limit while homing")
+    home_angle: float = 0.0
+    """rad, start angle the home service drives the valve to"""
+    home_timeout: float = 5.0
+    """s allowed for homing before it fails"""
+    home_tolerance: float = 0.03
+    """rad, homing ends within this of the start angle"""
+    home_current_limit: float = 0.5
+    """A, Current Limit while homing"""
 
 
 @dataclass

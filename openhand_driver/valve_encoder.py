@@ -10,46 +10,56 @@ disengage) when `home_service` is true.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from openhand_driver.bus_params import declare_motor, open_bus
 from openhand_driver.motors import Motor
 from openhand_driver.valve import ValveConfig, ValveEncoder
-from ros_support.node import declare, declare_config, diagnostics, run
+from ros_support import topics
+from ros_support.node import SafeNode, declare_config, diagnostics, run
 
 DEFAULT_VALVE = Motor("valve", servo_id=1)
 
 
-class ValveEncoderNode(Node):
+@dataclass
+class ValveEncoderNodeConfig:
+    """The valve encoder node's own parameters (besides ValveConfig, the motor and the bus)."""
+
+    rate: float = 50.0
+    """Hz, reads and /valve/joint_states messages"""
+    home_service: bool = True
+    """offer /valve/home"""
+
+
+class ValveEncoderNode(SafeNode):
     """Thin ROS shell around `ValveEncoder`; homing waits in its own callback group."""
 
     def __init__(self) -> None:
         super().__init__("valve_encoder")
         motor = declare_motor(self, DEFAULT_VALVE)
         config = declare_config(self, ValveConfig)
-        rate = declare(self, "rate", 50.0, "Hz, reads and /valve/joint_states messages")
-        home_service = declare(self, "home_service", True, "offer /valve/home")
+        node_cfg = declare_config(self, ValveEncoderNodeConfig)
         self.bus, self.emulator = open_bus(self, [motor.servo_id])
         self.valve = ValveEncoder(self.bus, motor, config, log=self.get_logger().warning)
         fault = self.valve.setup()
         if fault:
             self.get_logger().error(f"set-up: {fault}")
-        self.joint_pub = self.create_publisher(JointState, "/valve/joint_states",
-                                               qos_profile_sensor_data)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_timer(1.0 / rate, self.on_cycle)
+        self.joint_pub = self.create_publisher(JointState, topics.VALVE_JOINT_STATES,
+                                               topics.SENSOR_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              topics.EVENT_QOS)
+        self.create_timer(1.0 / node_cfg.rate, self.on_cycle)
         self.create_timer(1.0, self.on_diagnostics)
-        if home_service:
-            self.create_service(Trigger, "/valve/home", self.on_home,
+        if node_cfg.home_service:
+            self.create_service(Trigger, topics.VALVE_HOME, self.on_home,
                                 callback_group=MutuallyExclusiveCallbackGroup())
         self.get_logger().info(f"valve encoder on {self.bus.port_name}, id {motor.servo_id}, "
-                               f"{rate:.0f} Hz")
+                               f"{node_cfg.rate:.0f} Hz")
 
     def on_cycle(self) -> None:
         reading = self.valve.read(time.monotonic())

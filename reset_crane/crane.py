@@ -13,34 +13,37 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.node import Node
-from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
 from openhand_driver.bus_params import open_bus
 from reset_crane.sequence import CraneConfig, Phase, ResetSequence
 from reset_crane.winch import DynamixelWinch, WinchConfig
-from ros_support.node import declare, declare_config, diagnostics, run
+from ros_support import topics
+from ros_support.node import SafeNode, declare_config, diagnostics, run
 from ros_support.report import ERROR, OK, WARN, StatusReport
 
-LATCHED = dict(reliability=QoSReliabilityPolicy.RELIABLE,
-               durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-STATE_QOS = QoSProfile(depth=10, **LATCHED)
-ESTOP_QOS = QoSProfile(depth=1, **LATCHED)
+
+@dataclass
+class CraneNodeConfig:
+    """The crane node's own parameters (besides CraneConfig, WinchConfig and the bus)."""
+
+    rate: float = 50.0
+    """Hz, steps of the reset sequence"""
 
 
-class CraneNode(Node):
+class CraneNode(SafeNode):
     """Thin ROS shell around `ResetSequence`; the service waits while the timer steps."""
 
     def __init__(self) -> None:
         super().__init__("reset_crane")
         winch_config = declare_config(self, WinchConfig, "winch.")
         self.config = declare_config(self, CraneConfig)
-        rate = declare(self, "rate", 50.0, "Hz, steps of the reset sequence")
+        node_cfg = declare_config(self, CraneNodeConfig)
         self.bus, self.emulator = open_bus(self, [winch_config.servo_id])
         self.winch = DynamixelWinch(self.bus, winch_config)
         fault = self.winch.setup()
@@ -51,12 +54,14 @@ class CraneNode(Node):
         self._lock = threading.Lock()
         self._finished = threading.Event()
         self._published = len(self.sequence.transitions)
-        self.state_pub = self.create_publisher(String, "/crane/state", STATE_QOS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(Bool, "/estop", self.on_estop, ESTOP_QOS)
-        self.create_service(Trigger, "/crane/reset", self.on_reset,
+        self.state_pub = self.create_publisher(String, topics.CRANE_STATE,
+                                               topics.LATCHED_HISTORY_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              topics.EVENT_QOS)
+        self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.LATCHED_QOS)
+        self.create_service(Trigger, topics.CRANE_RESET, self.on_reset,
                             callback_group=ReentrantCallbackGroup())
-        self.create_timer(1.0 / rate, self.on_step)
+        self.create_timer(1.0 / node_cfg.rate, self.on_step)
         self.create_timer(1.0, self.on_diagnostics)
         self.state_pub.publish(String(data=self.sequence.phase.value))
         self.get_logger().info(f"reset crane on {self.bus.port_name}, "

@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from reset_crane.winch import Winch, WinchState
-from ros_support.params import param
 
 MAX_RAMP_STEP = 0.1  # s; a late step moves the set-point no further than this long a step
 
@@ -39,23 +38,38 @@ class Phase(str, Enum):
 class CraneConfig:
     """Targets, speeds and timeouts of the reset (lengths: tether wound in from rest, m)."""
 
-    palm_wound: float = param(0.15, "m wound in when the object is in the palm (length limit)")
-    palm_window: float = param(0.03, "m before palm_wound where a current rise means 'in palm'")
-    palm_current: float = param(0.6, "A; winch current that means the object is held up")
-    lift_speed: float = param(0.04, "m/s while lifting")
-    lift_timeout: float = param(8.0, "s allowed for lifting")
-    hold_time: float = param(2.0, "s holding the object in the palm")
-    start_wound: float = param(0.05, "m wound in with the object at its start pose")
-    lower_speed: float = param(0.02, "m/s while lowering")
-    lower_timeout: float = param(10.0, "s allowed for lowering")
-    slack_wound: float = param(0.0, "m wound in once the tether is slack (the rest position)")
-    release_speed: float = param(0.05, "m/s while releasing slack")
-    release_timeout: float = param(5.0, "s allowed for releasing slack")
-    slack_current: float = param(0.2, "A; below this after releasing, the tether is slack")
-    stall_current: float = param(0.9, "A; above this while lowering or releasing is a stall")
-    max_lag: float = param(0.02, "m the winch may trail its set-point before it counts as "
-                                 "blocked")
-    tolerance: float = param(0.003, "m; a target is reached within this")
+    palm_wound: float = 0.15
+    """m wound in when the object is in the palm (length limit)"""
+    palm_window: float = 0.03
+    """m before palm_wound where a current rise means 'in palm'"""
+    palm_current: float = 0.6
+    """A; winch current that means the object is held up"""
+    lift_speed: float = 0.04
+    """m/s while lifting"""
+    lift_timeout: float = 8.0
+    """s allowed for lifting"""
+    hold_time: float = 2.0
+    """s holding the object in the palm"""
+    start_wound: float = 0.05
+    """m wound in with the object at its start pose"""
+    lower_speed: float = 0.02
+    """m/s while lowering"""
+    lower_timeout: float = 10.0
+    """s allowed for lowering"""
+    slack_wound: float = 0.0
+    """m wound in once the tether is slack (the rest position)"""
+    release_speed: float = 0.05
+    """m/s while releasing slack"""
+    release_timeout: float = 5.0
+    """s allowed for releasing slack"""
+    slack_current: float = 0.2
+    """A; below this after releasing, the tether is slack"""
+    stall_current: float = 0.9
+    """A; above this while lowering or releasing is a stall"""
+    max_lag: float = 0.02
+    """m the winch may trail its set-point before it counts as blocked"""
+    tolerance: float = 0.003
+    """m; a target is reached within this"""
 
 
 @dataclass

@@ -16,7 +16,6 @@ from openhand_driver import control_table as ct
 from openhand_driver.bus import DynamixelBus, Reading, ServoSetup
 from openhand_driver.faults import Fault, FaultKind
 from openhand_driver.motors import RAD_PER_COUNT, amps_to_current_units, current_units_to_amps
-from ros_support.params import param
 
 
 @dataclass
@@ -44,10 +43,14 @@ class Winch(Protocol):
 class WinchConfig:
     """The Dynamixel winch: servo, spool and current limit."""
 
-    servo_id: int = param(20, "Dynamixel ID of the winch servo")
-    spool_radius: float = param(0.015, "m, radius of the tether spool")
-    direction: int = param(1, "1 or -1: servo direction that winds the tether in")
-    current_limit: float = param(1.2, "A, Current Limit while the winch runs (bounds the pull)")
+    servo_id: int = 20
+    """Dynamixel ID of the winch servo"""
+    spool_radius: float = 0.015
+    """m, radius of the tether spool"""
+    direction: int = 1
+    """1 or -1: servo direction that winds the tether in"""
+    current_limit: float = 1.2
+    """A, Current Limit while the winch runs (bounds the pull)"""
 
 
 class DynamixelWinch:

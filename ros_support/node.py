@@ -14,6 +14,7 @@ from typing import Any, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import CallbackGroup
 from rclpy.client import Client
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -21,7 +22,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from ros_support.executor import PoolExecutor
+from ros_support.executor import BackgroundExecutor, PoolExecutor
 from ros_support.params import check_ranges, field_docs
 from ros_support.report import StatusReport
 
@@ -29,12 +30,15 @@ T = TypeVar("T")
 
 
 def declare(node: Node, name: str, default: Any, description: str) -> Any:
-    """Declare a read-only parameter and return its value (floats also accept integers)."""
-    is_float = isinstance(default, float)
+    """Declare a read-only parameter and return its value (floats also accept integers, strings
+    also numbers: `-p source:=0`)."""
+    lenient = isinstance(default, float | str)
     descriptor = ParameterDescriptor(description=description, read_only=True,
-                                     dynamic_typing=is_float)
+                                     dynamic_typing=lenient)
     value = node.declare_parameter(name, default, descriptor).value
-    if is_float:
+    if isinstance(default, str):
+        return str(value)
+    if isinstance(default, float):
         try:
             return float(value)
         except (TypeError, ValueError):
@@ -42,22 +46,29 @@ def declare(node: Node, name: str, default: Any, description: str) -> Any:
     return value
 
 
-def declare_config(node: Node, cls: type[T], prefix: str = "") -> T:
+def declare_config(node: Node, cls: type[T], prefix: str = "", defaults: T | None = None) -> T:
     """Declare a read-only parameter `prefix + field` for every field of the dataclass `cls`
-    (default and description from the field, see `params.field_docs`); return the config.
+    (default from the field or, if given, from `defaults`; description: the field's attribute
+    docstring, see `params.field_docs`); return the config.
 
-    Floats accept integers (`-p dt:=1`); list fields are typed by their element annotation
-    (`list[float]` -> double array, `list[str]` -> string array) so an empty default works.
-    A value outside its field's `param` range raises ValueError (`params.check_ranges`).
+    Floats accept integers (`-p dt:=1`), strings numbers; list fields are typed by their element
+    annotation (`list[float]` -> double array, `list[int]` -> integer array, `list[str]` ->
+    string array) so an empty default works. A value outside its field's `bounded` range raises
+    ValueError (`params.check_ranges`).
     """
     docs = field_docs(cls)
     values: dict[str, Any] = {}
     for f in dataclasses.fields(cls):
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if defaults is not None:
+            default = getattr(defaults, f.name)
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = f.default
         name = prefix + f.name
         if isinstance(default, list):
-            kind = (Parameter.Type.STRING_ARRAY if "str" in str(f.type)
-                    else Parameter.Type.DOUBLE_ARRAY)
+            kind = next((k for element, k in _ARRAY_TYPES.items() if element in str(f.type)),
+                        Parameter.Type.DOUBLE_ARRAY)
             descriptor = ParameterDescriptor(description=docs.get(f.name, ""), read_only=True)
             value = node.declare_parameter(name, kind, descriptor).value
             values[f.name] = list(default) if value is None else list(value)
@@ -66,6 +77,10 @@ def declare_config(node: Node, cls: type[T], prefix: str = "") -> T:
     config = cls(**values)
     check_ranges(config, prefix)
     return config
+
+
+_ARRAY_TYPES = {"[str]": Parameter.Type.STRING_ARRAY, "[int]": Parameter.Type.INTEGER_ARRAY,
+                "[float]": Parameter.Type.DOUBLE_ARRAY}
 
 
 def diagnostics(node: Node, reports: list[StatusReport]) -> DiagnosticArray:
@@ -116,29 +131,60 @@ def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
-def run(name: str, make_node: Callable[[], Any], args: list[str] | None = None,
-        threads: int = 1) -> None:
+class SafeNode(Node):
+    """A node `run` can start: it ends with `make_safe()`, and the callbacks of its `inline`
+    groups run on the spinning thread itself (`PoolExecutor`)."""
+
+    inline: tuple[CallbackGroup, ...] = ()
+
+    def make_safe(self) -> None:
+        """Leave what the node drives safe on exit (torque off, files complete); a node without
+        hardware or files has nothing to do."""
+
+
+N = TypeVar("N", bound=SafeNode)
+
+
+def run(name: str, make_node: Callable[[], N], args: list[str] | None = None,
+        threads: int = 1, loop: Callable[[N], int | None] | None = None,
+        errors: tuple[type[Exception], ...] = ()) -> None:
     """Init, build the node, spin until SIGINT/SIGTERM or shutdown, and always end with the
-    node's `make_safe()` (torque off). SIGINT and SIGTERM raise KeyboardInterrupt in the main
-    thread, so no callback runs on a shut-down context. A bad port or parameter while building
-    the node exits with 1 and a one-line reason; an error while spinning keeps its traceback."""
+    node's `make_safe()`. SIGINT and SIGTERM raise KeyboardInterrupt in the main thread, so no
+    callback runs on a shut-down context. A bad port or parameter (or one of `errors`) while
+    building the node exits with 1 and a one-line reason; an error while spinning keeps its
+    traceback.
+
+    With `loop`, the node's own main loop (the env's episodes, the learner's wait for its
+    training) runs in the main thread while a `BackgroundExecutor` of `threads` spins it; its
+    return value is the exit code (None: 0). Without, the main thread spins (`threads` > 1: a
+    `PoolExecutor`)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
-    node = None
+    node = background = None
+    code: int | None = None
     try:
         try:
             node = make_node()
-        except (OSError, ValueError, ParameterException) as exc:
+        except (OSError, ValueError, ParameterException, *errors) as exc:
             print(f"{name}: {exc}", file=sys.stderr)
             raise SystemExit(1) from exc
-        executor = PoolExecutor(threads) if threads > 1 else SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
+        if loop is not None:
+            background = BackgroundExecutor(node, threads, node.inline)
+            code = loop(node)
+        else:
+            executor = (PoolExecutor(threads, node.inline) if threads > 1
+                        else SingleThreadedExecutor())
+            executor.add_node(node)
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
         if node is not None:
             node.make_safe()
+            if background is not None:
+                background.stop()
             node.destroy_node()
         rclpy.try_shutdown()
+    if code:
+        raise SystemExit(code)

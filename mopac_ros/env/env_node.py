@@ -27,9 +27,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import Trigger
@@ -45,12 +42,9 @@ from mopac_ros.env.episodes import (
 )
 from mopac_ros.segments import SegmentError
 from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, ActionMap, TaskStep, make_task
-from ros_support.executor import BackgroundExecutor
-from ros_support.node import call_service, declare_config
+from ros_support import topics
+from ros_support.node import SafeNode, call_service, declare_config, run
 
-RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 WALL_SENSOR_TIMEOUT = 2.0
 """Seconds of wall time without joint states after which readings count as stale, whatever the
 node's clock says (a dead sim also stops /clock)."""
@@ -67,7 +61,10 @@ class Interrupted(EndEpisode):
     """An e-stop or a torque loss: the episode is run again once the operator re-enables."""
 
 
-class EnvNode(Node):
+class EnvNode(SafeNode):
+    """The control loop runs in `run` (the main thread); the driver's command watchdog holds the
+    hand once commands stop, so there is nothing to `make_safe`."""
+
     def __init__(self):
         super().__init__("mopac_env")
         self.cfg = declare_config(self, EnvConfig)
@@ -94,23 +91,23 @@ class EnvNode(Node):
                        "transitions": 0}
         self.last_reason = ""
 
-        self.obs_pub = self.create_publisher(Float64MultiArray, "/mopac/observation", RELIABLE)
-        self.transition_pub = self.create_publisher(Float64MultiArray, "/mopac/transition",
-                                                    RELIABLE)
-        command_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-        self.command_pub = self.create_publisher(JointState, "/hand/command", command_qos)
-        self.episode_pub = self.create_publisher(DiagnosticStatus, "/mopac/episode", RELIABLE)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        sensors = qos_profile_sensor_data
-        self.create_subscription(JointState, "/hand/joint_states", self.on_hand, sensors)
-        self.create_subscription(JointState, "/valve/joint_states", self.on_valve, sensors)
-        self.create_subscription(PoseStamped, "/object/pose", self.on_pose, sensors)
-        self.create_subscription(Bool, "/object/visible", self.on_visible, sensors)
-        self.create_subscription(Float64MultiArray, "/mopac/action", self.on_action, RELIABLE)
-        self.create_subscription(Bool, "/estop", self.on_estop, LATCHED)
-        self.create_subscription(Bool, "/hand/torque_enabled", self.on_torque, LATCHED)
-        self.create_subscription(DiagnosticStatus, "/mopac/learner/status", self.on_learner,
-                                 10)
+        step_qos, latched, sensors = topics.STEP_QOS, topics.LATCHED_QOS, topics.SENSOR_QOS
+        self.obs_pub = self.create_publisher(Float64MultiArray, topics.OBSERVATION, step_qos)
+        self.transition_pub = self.create_publisher(Float64MultiArray, topics.TRANSITION, step_qos)
+        self.command_pub = self.create_publisher(JointState, topics.HAND_COMMAND,
+                                                 topics.COMMAND_QOS)
+        self.episode_pub = self.create_publisher(DiagnosticStatus, topics.EPISODE, step_qos)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              topics.EVENT_QOS)
+        self.create_subscription(JointState, topics.HAND_JOINT_STATES, self.on_hand, sensors)
+        self.create_subscription(JointState, topics.VALVE_JOINT_STATES, self.on_valve, sensors)
+        self.create_subscription(PoseStamped, topics.OBJECT_POSE, self.on_pose, sensors)
+        self.create_subscription(Bool, topics.OBJECT_VISIBLE, self.on_visible, sensors)
+        self.create_subscription(Float64MultiArray, topics.ACTION, self.on_action, step_qos)
+        self.create_subscription(Bool, topics.ESTOP, self.on_estop, latched)
+        self.create_subscription(Bool, topics.HAND_TORQUE_ENABLED, self.on_torque, latched)
+        self.create_subscription(DiagnosticStatus, topics.LEARNER_STATUS, self.on_learner,
+                                 topics.EVENT_QOS)
         # The learner process (`session`) that reports progress, its env_steps when first seen,
         # and the learning transitions sent since: a restarted learner lost what came after its
         # checkpoint, so the wait at an epoch end counts from when the env first heard of it.
@@ -118,7 +115,7 @@ class EnvNode(Node):
         self.learner_progress: tuple[int, int] | None = None  # (env_steps, pending_steps)
         self.learner_baseline = 0
         self.learn_steps = 0  # learning transitions sent since the session was first seen
-        self.reset_client = self.create_client(Trigger, "/crane/reset")
+        self.reset_client = self.create_client(Trigger, topics.CRANE_RESET)
         self.create_timer(1.0, self.publish_diagnostics)
         self.finished = threading.Event()
         # The control loop sleeps on this until the clock moves (each /clock message in sim
@@ -259,7 +256,7 @@ class EnvNode(Node):
         marked invalid)."""
         logged = False
         while rclpy.ok() and not (
-                self.obs_pub.get_subscription_count() and self.count_publishers("/mopac/action")
+                self.obs_pub.get_subscription_count() and self.count_publishers(topics.ACTION)
                 and self.transition_pub.get_subscription_count()
                 >= self.cfg.transition_subscribers):
             if not logged:
@@ -463,17 +460,7 @@ class EnvNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = EnvNode()
-    executor = BackgroundExecutor(node, threads=1)  # short callbacks; the loop runs in main
-    try:
-        node.run()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:  # the driver's command watchdog holds the hand once commands stop
-        executor.stop()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    run("mopac_env", EnvNode, args, threads=1, loop=EnvNode.run)  # short callbacks: no pool
 
 
 if __name__ == "__main__":

@@ -12,16 +12,12 @@ On start it resumes from `run_dir`'s checkpoint if there is one (or warm-starts 
 
 from __future__ import annotations
 
-import sys
 import uuid
 from dataclasses import dataclass
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -29,10 +25,8 @@ from mopac_ros import segments
 from mopac_ros.learner.learning import LearnerConfig
 from mopac_ros.learner.training_process import TrainingProcess
 from mopac_ros.segments import SegmentError
-from ros_support.executor import BackgroundExecutor
-from ros_support.node import declare_config
-
-RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+from ros_support import topics
+from ros_support.node import SafeNode, declare_config, run
 
 
 @dataclass
@@ -49,7 +43,7 @@ class LearnerNodeConfig:
     training never competes with acting; 0: train as data arrives"""
 
 
-class LearnerNode(Node):
+class LearnerNode(SafeNode):
     def __init__(self):
         super().__init__("mopac_learner")
         cfg = declare_config(self, LearnerConfig)
@@ -63,18 +57,21 @@ class LearnerNode(Node):
         self.rejected_observations = 0
         self.rejected_transitions = 0
 
-        self.action_pub = self.create_publisher(Float64MultiArray, "/mopac/action", RELIABLE)
-        self.status_pub = self.create_publisher(DiagnosticStatus, "/mopac/learner/status", 10)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.action_pub = self.create_publisher(Float64MultiArray, topics.ACTION, topics.STEP_QOS)
+        self.status_pub = self.create_publisher(DiagnosticStatus, topics.LEARNER_STATUS,
+                                                topics.EVENT_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              topics.EVENT_QOS)
         # acting runs on the executor's own thread (no hand-over to a pool thread); the rest,
         # /mopac/save included (it waits for the training process), on pool threads
         self.acting = MutuallyExclusiveCallbackGroup()
-        self.create_subscription(Float64MultiArray, "/mopac/observation", self.on_observation,
-                                 RELIABLE, callback_group=self.acting)
-        self.create_subscription(Float64MultiArray, "/mopac/transition", self.on_transition,
-                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+        self.inline = (self.acting,)
+        self.create_subscription(Float64MultiArray, topics.OBSERVATION, self.on_observation,
+                                 topics.STEP_QOS, callback_group=self.acting)
+        self.create_subscription(Float64MultiArray, topics.TRANSITION, self.on_transition,
+                                 topics.TRANSITION_QUEUE_QOS,
                                  callback_group=MutuallyExclusiveCallbackGroup())
-        self.create_service(Trigger, "/mopac/save", self.on_save,
+        self.create_service(Trigger, topics.SAVE, self.on_save,
                             callback_group=MutuallyExclusiveCallbackGroup())
         self.create_timer(0.2, self.publish_status)
         self.create_timer(1.0, self.publish_diagnostics)
@@ -135,35 +132,28 @@ class LearnerNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(msg)
 
+    def train(self) -> int:
+        """Wait (main thread) until the training process is done: exit code 0, or 1 if it
+        died."""
+        self.get_logger().info("ready: acting on /mopac/observation")
+        while rclpy.ok() and not self.trainer.done.wait(0.2):
+            pass
+        if self.trainer.closed.is_set() and not self.trainer.status.get("done"):
+            self.get_logger().error("the training process died")
+            return 1
+        if self.trainer.done.is_set():
+            self.get_logger().info(f"{self.trainer.status.get('evaluations')} evaluations done")
+        return 0
+
+    def make_safe(self) -> None:
+        """Stop the training process, which saves its checkpoint first."""
+        self.trainer.stop()
+        self.get_logger().info("training process stopped; checkpoint saved")
+
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    try:
-        node = LearnerNode()
-    except ValueError as err:  # e.g. a corrupt checkpoint, or one made with other settings
-        print(f"mopac_learner: {err}", file=sys.stderr)
-        rclpy.try_shutdown()
-        raise SystemExit(1) from None
-    executor = BackgroundExecutor(node, inline=[node.acting])
-    node.get_logger().info("ready: acting on /mopac/observation")
-    code = 0
-    try:
-        while rclpy.ok() and not node.trainer.done.wait(0.2):
-            pass
-        if node.trainer.closed.is_set() and not node.trainer.status.get("done"):
-            node.get_logger().error("the training process died")
-            code = 1
-        elif node.trainer.done.is_set():
-            node.get_logger().info(f"{node.trainer.status.get('evaluations')} evaluations done")
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.trainer.stop()
-        node.get_logger().info("training process stopped; checkpoint saved")
-        executor.stop()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    raise SystemExit(code)
+    # ValueError while starting: e.g. a corrupt checkpoint, or one made with other settings
+    run("mopac_learner", LearnerNode, args, threads=3, loop=LearnerNode.train)
 
 
 if __name__ == "__main__":

@@ -14,15 +14,11 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -40,7 +36,8 @@ from mopac_ros.recorder.mcap_log import (
     WriterConfig,
     adapted_qos,
 )
-from ros_support.node import declare_config
+from ros_support import topics
+from ros_support.node import SafeNode, declare_config, run
 
 
 @dataclass
@@ -120,7 +117,7 @@ def is_hidden(topic: str) -> bool:
     return any(part.startswith("_") for part in topic.split("/"))
 
 
-class RecorderNode(Node):
+class RecorderNode(SafeNode):
     """Raw subscriptions -> RunWriter; graph discovery on a timer; counts on /diagnostics."""
 
     def __init__(self):
@@ -138,7 +135,8 @@ class RecorderNode(Node):
         self.failed: dict[str, str] = {}
         self.write_error = ""
         self._raw_subs: dict[str, Any] = {}
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              topics.EVENT_QOS)
         self.create_timer(cfg.discovery_period, self.discover)
         self.create_timer(cfg.diagnostics_period, self.publish_diagnostics)
         self.create_timer(min(1.0, cfg.max_chunk_age), self.flush_if_old)
@@ -244,8 +242,8 @@ class RecorderNode(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(array)
 
-    def close(self) -> None:
-        """Finish the MCAP file and metadata.yaml."""
+    def make_safe(self) -> None:
+        """Finish the MCAP file and metadata.yaml, so the run stays readable."""
         if not self.writer.closed:
             try:
                 self.writer.close()
@@ -257,26 +255,8 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    failed = False
-    try:
-        node = RecorderNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (McapLogError, ValueError) as exc:  # a run_dir holding a run, a bad parameter
-        rclpy.logging.get_logger("recorder").error(str(exc))
-        failed = True
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if failed:
-        sys.exit(1)
+    # McapLogError while starting: a run_dir that holds a run
+    run("recorder", RecorderNode, args, errors=(McapLogError,))
 
 
 if __name__ == "__main__":

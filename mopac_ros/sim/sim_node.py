@@ -22,8 +22,6 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, String
@@ -33,31 +31,47 @@ from mopac_ros.sim.hand_model.model import Randomization
 from mopac_ros.sim.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
 from openhand_driver.hand_driver import TorqueStatePublisher
-from ros_support.node import declare_config, run
-from ros_support.params import param
+from ros_support import topics
+from ros_support.node import SafeNode, declare_config, run
 
 
 @dataclass
 class SimNodeConfig:
     """Parameters of the sim node (each one a read-only ROS parameter of the same name)."""
 
-    scene: str = param("valve", "MJCF scene: valve, knob or gaiting")
-    real_time_factor: float = param(1.0, "sim seconds per wall second; 0 = as fast as possible")
-    joint_state_rate: float = param(100.0, "rate (Hz, sim time) of /clock and joint states")
-    camera_rate: float = param(30.0, "rate (Hz, sim time) of camera frames or object poses")
-    render: bool = param(True, "render /camera/image_raw; false = fast mode: /object/pose and "
-                              "/object/visible from ground truth")
-    image_width: int = param(640, "camera image width (px)")
-    image_height: int = param(480, "camera image height (px)")
-    palm_frame: str = param("palm", "frame_id of object poses")
-    camera_frame: str = param("camera", "frame_id of camera images")
-    crane_timeout: float = param(40.0, "longest wait (s, wall clock) of a /crane/reset call")
-    seed: int = param(0, "seed of the sim's random numbers (valve start angle, noise)")
-    randomize_friction: float = param(0.0, "relative spread of geom friction (0 = off)")
-    randomize_damping: float = param(0.0, "relative spread of joint damping (0 = off)")
-    randomize_valve_friction: float = param(0.0, "relative spread of breakaway torques (0 = off)")
-    randomize_mass: float = param(0.0, "relative spread of body masses (0 = off)")
-    sensor_noise: float = param(0.0, "std of motor/valve angle noise (rad; 0 = off)")
+    scene: str = "valve"
+    """MJCF scene: valve, knob or gaiting"""
+    real_time_factor: float = 1.0
+    """sim seconds per wall second; 0 = as fast as possible"""
+    joint_state_rate: float = 100.0
+    """rate (Hz, sim time) of /clock and joint states"""
+    camera_rate: float = 30.0
+    """rate (Hz, sim time) of camera frames or object poses"""
+    render: bool = True
+    """render /camera/image_raw; false = fast mode: /object/pose and /object/visible from ground
+    truth"""
+    image_width: int = 640
+    """camera image width (px)"""
+    image_height: int = 480
+    """camera image height (px)"""
+    palm_frame: str = "palm"
+    """frame_id of object poses"""
+    camera_frame: str = "camera"
+    """frame_id of camera images"""
+    crane_timeout: float = 40.0
+    """longest wait (s, wall clock) of a /crane/reset call"""
+    seed: int = 0
+    """seed of the sim's random numbers (valve start angle, noise)"""
+    randomize_friction: float = 0.0
+    """relative spread of geom friction (0 = off)"""
+    randomize_damping: float = 0.0
+    """relative spread of joint damping (0 = off)"""
+    randomize_valve_friction: float = 0.0
+    """relative spread of breakaway torques (0 = off)"""
+    randomize_mass: float = 0.0
+    """relative spread of body masses (0 = off)"""
+    sensor_noise: float = 0.0
+    """std of motor/valve angle noise (rad; 0 = off)"""
 
 
 def ros_time(t: float) -> Time:
@@ -66,7 +80,7 @@ def ros_time(t: float) -> Time:
     return Time(sec=sec, nanosec=min(999_999_999, round((t - sec) * 1e9)))
 
 
-class SimNode(Node):
+class SimNode(SafeNode):
     """The sim as a node; physics runs in its own thread, ROS callbacks in the executor."""
 
     def __init__(self):
@@ -87,30 +101,24 @@ class SimNode(Node):
         self.crane_done = threading.Event()
         self.crane_done.set()
 
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
-        self.hand_pub = self.create_publisher(JointState, "/hand/joint_states",
-                                              qos_profile_sensor_data)
-        self.valve_pub = self.create_publisher(JointState, "/valve/joint_states",
-                                               qos_profile_sensor_data)
-        self.truth_pub = self.create_publisher(PoseStamped, "/sim/object_pose", 10)
-        self.image_pub = self.create_publisher(Image, "/camera/image_raw", qos_profile_sensor_data)
-        self.info_pub = self.create_publisher(CameraInfo, "/camera/camera_info",
-                                              qos_profile_sensor_data)
-        self.pose_pub = self.create_publisher(PoseStamped, "/object/pose", 10)
-        self.visible_pub = self.create_publisher(Bool, "/object/visible", 10)
-        # every transition kept for late or slow subscribers, as the crane node does
-        self.crane_pub = self.create_publisher(String, "/crane/state",
-                                               QoSProfile(depth=10, reliability=latched.reliability,
-                                                          durability=latched.durability))
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        event, sensor = topics.EVENT_QOS, topics.SENSOR_QOS
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, event)
+        self.hand_pub = self.create_publisher(JointState, topics.HAND_JOINT_STATES, sensor)
+        self.valve_pub = self.create_publisher(JointState, topics.VALVE_JOINT_STATES, sensor)
+        self.truth_pub = self.create_publisher(PoseStamped, topics.SIM_OBJECT_POSE, event)
+        self.image_pub = self.create_publisher(Image, topics.CAMERA_IMAGE, sensor)
+        self.info_pub = self.create_publisher(CameraInfo, topics.CAMERA_INFO, sensor)
+        self.pose_pub = self.create_publisher(PoseStamped, topics.OBJECT_POSE, event)
+        self.visible_pub = self.create_publisher(Bool, topics.OBJECT_VISIBLE, event)
+        self.crane_pub = self.create_publisher(String, topics.CRANE_STATE,
+                                               topics.LATCHED_HISTORY_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, event)
         self.torque_state = TorqueStatePublisher(self)
-        self.create_subscription(JointState, "/hand/command", self.on_command,
-                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(Bool, "/estop", self.on_estop, latched)
-        self.create_service(SetBool, "/hand/enable", self.on_enable)
-        self.create_service(Trigger, "/crane/reset", self.on_crane_reset,
+        self.create_subscription(JointState, topics.HAND_COMMAND, self.on_command,
+                                 topics.COMMAND_QOS)
+        self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.LATCHED_QOS)
+        self.create_service(SetBool, topics.HAND_ENABLE, self.on_enable)
+        self.create_service(Trigger, topics.CRANE_RESET, self.on_crane_reset,
                             callback_group=ReentrantCallbackGroup())
         self.create_timer(1.0, self.publish_diagnostics)
         self._crane_state = ""

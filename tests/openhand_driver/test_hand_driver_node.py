@@ -16,8 +16,8 @@ from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
 from openhand_driver import control_table as ct
-from openhand_driver.hand_driver import COMMAND_QOS, ESTOP_QOS, TORQUE_QOS
 from openhand_driver.motors import JOINT_NAMES, default_hand
+from ros_support.topics import COMMAND_QOS, LATCHED_QOS
 from tests.openhand_driver.emulation import LATENCY_MS
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 
@@ -127,7 +127,7 @@ def test_command_watchdog(ros_domain_id, emulator, action):
     params = {"command_timeout": 0.5, "timeout_action": action}
     with RosProbe(ros_domain_id) as probe, driver(ros_domain_id, emulator.path, **params):
         diagnostics = probe.collect("/diagnostics", DiagnosticArray)
-        torque_state = probe.collect("/hand/torque_enabled", Bool, TORQUE_QOS)
+        torque_state = probe.collect("/hand/torque_enabled", Bool, LATCHED_QOS)
         wait_until(lambda: torque_state and torque_state[-1].data, 60, what="torque on")
         command = probe.publisher("/hand/command", JointState, COMMAND_QOS)
         command.publish(JointState(name=["twist"], position=[0.8]))
@@ -151,10 +151,10 @@ def test_estop_turns_torque_off_and_sigterm_leaves_the_hand_safe(ros_domain_id, 
         states = probe.collect("/hand/joint_states", JointState, qos_profile_sensor_data)
         wait_until(lambda: states and all(torque(emulator).values()), 60,
                    what="the driver up with torque on")
-        torque_state = probe.collect("/hand/torque_enabled", Bool, TORQUE_QOS)
+        torque_state = probe.collect("/hand/torque_enabled", Bool, LATCHED_QOS)
         wait_until(lambda: torque_state, 30, what="the latched torque state")
         assert [m.data for m in torque_state] == [True]
-        estop = probe.publisher("/estop", Bool, ESTOP_QOS)
+        estop = probe.publisher("/estop", Bool, LATCHED_QOS)
         estop.publish(Bool(data=True))
         wait_until(lambda: not any(torque(emulator).values()), 30, what="e-stop torque off")
         wait_until(lambda: len(torque_state) == 2, 30, what="torque off on the topic")

@@ -10,7 +10,7 @@ from std_srvs.srv import Trigger
 
 from openhand_driver import control_table as ct
 from openhand_driver.motors import RAD_PER_COUNT
-from reset_crane.crane import ESTOP_QOS, STATE_QOS
+from ros_support.topics import LATCHED_HISTORY_QOS, LATCHED_QOS
 from tests.openhand_driver.emulation import LATENCY_MS
 from tests.reset_crane.conftest import FAST, WINCH_ID
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
@@ -31,7 +31,7 @@ def wound(counts: int, rest: int) -> float:
 def test_reset_runs_the_phases_and_the_node_survives_faults(ros_domain_id, winch_bus):
     servo = winch_bus.servo(WINCH_ID)
     with RosProbe(ros_domain_id) as probe, crane(ros_domain_id, winch_bus.path) as node:
-        states = probe.collect("/crane/state", String, STATE_QOS)
+        states = probe.collect("/crane/state", String, LATCHED_HISTORY_QOS)
         diagnostics = probe.collect("/diagnostics", DiagnosticArray)
         wait_until(lambda: states and servo.torque_on, 60, what="the crane up, winch engaged")
         rest = servo.get(ct.PRESENT_POSITION)
@@ -85,8 +85,8 @@ def test_reset_runs_the_phases_and_the_node_survives_faults(ros_domain_id, winch
 def test_estop_mid_lift_releases_the_winch_and_fails_the_reset(ros_domain_id, winch_bus):
     servo = winch_bus.servo(WINCH_ID)
     with RosProbe(ros_domain_id) as probe, crane(ros_domain_id, winch_bus.path) as node:
-        states = probe.collect("/crane/state", String, STATE_QOS)
-        estop = probe.publisher("/estop", Bool, ESTOP_QOS)
+        states = probe.collect("/crane/state", String, LATCHED_HISTORY_QOS)
+        estop = probe.publisher("/estop", Bool, LATCHED_QOS)
         wait_until(lambda: states and servo.torque_on, 60, what="the crane up")
         with ThreadPoolExecutor(1) as pool:
             reset = pool.submit(probe.call, Trigger, "/crane/reset", Trigger.Request(), 60)

@@ -1,4 +1,4 @@
-"""Config fields with a description and a range: `param`, `check_ranges`, and the hand driver's
+"""Config fields with a description and a range: `bounded`, `check_ranges`, and the hand driver's
 register-backed ranges; the hand driver refuses bad values with one line, before the bus."""
 
 from __future__ import annotations
@@ -11,15 +11,18 @@ import pytest
 
 from openhand_driver.hand_controller import HandConfig
 from openhand_driver.motors import MAX_BUS_WATCHDOG, MAX_CURRENT_LIMIT, WATCHDOG_UNIT
-from ros_support.params import check_ranges, field_docs, param
+from ros_support.params import bounded, check_ranges, field_docs
 from tests.ros_helpers import ros_env
 
 
 @dataclass
 class Example:
-    gain: float = param(1.0, "1; a gain", low=0.0, high=2.0)
-    count: int = param(3, "number of things", low=1)
-    label: str = param("x", "no range")
+    gain: float = bounded(1.0, low=0.0, high=2.0)
+    """1; a gain"""
+    count: int = bounded(3, low=1)
+    """number of things"""
+    label: str = "x"
+    """no range"""
 
 
 def test_values_within_and_outside_a_range():
