@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from mopac_core.ensemble import EnsembleConfig
+from mopac_core.envs import import_env_module
 from mopac_core.mppi import MPPIConfig
 from mopac_core.mpr import MPRConfig
 from mopac_core.sac import SACConfig
@@ -79,9 +80,7 @@ def rollout_horizon(schedule: tuple[int, int, int, int], epoch: int) -> int:
 #   Hopper comparison in docs/benchmarks.md was measured so).
 # - MoPAC's random warm-up on InvertedPendulum: the release's 5,000 steps are 20 epochs of
 #   random actions on a task MBPO solves by ~5k steps; both algorithms take MBPO's 500 here.
-# - The hand tasks (OpenHand*) have no published settings besides the paper's robot protocol:
-#   50-step episodes, 5 per epoch (epoch 250 steps), MPR horizon 2 -> 5; one random epoch, the
-#   model refit every epoch, target entropy -4 (= -action dim, SAC's default).
+# Tasks of installed packages register theirs (`register_task`; the hand's: mopac_ros.sim.gym_envs).
 _TASKS: dict[str, dict[str, Any]] = {
     "Hopper": {"target_entropy": -1.0, "mbpo_horizon": (20, 150, 1, 15)},
     "Walker2d": {"target_entropy": -3.0, "mbpo_horizon": (20, 150, 1, 1)},
@@ -91,10 +90,12 @@ _TASKS: dict[str, dict[str, Any]] = {
     "InvertedPendulum": {"target_entropy": -0.05, "mbpo_horizon": (1, 15, 1, 1),
                          "updates_per_step": 10, "random_steps": 500, "epoch_length": 250,
                          "mopac_horizon": (1, 1, 5, 5), "mopac_real_ratio": 0.05},
-    "OpenHand": {"target_entropy": -4.0, "mbpo_horizon": (1, 1, 1, 1), "random_steps": 250,
-                 "epoch_length": 250, "mopac_horizon": (0, 10, 2, 5),
-                 "mopac_model_train_until_epoch": 1_000_000},
 }
+
+
+def register_task(name: str, settings: dict[str, Any]) -> None:
+    """Make `settings` (keys as in `_TASKS`) the preset of the Gymnasium ids named `name*`."""
+    _TASKS[name] = settings
 
 
 def preset(env_id: str, algo: str, **overrides: Any) -> AgentConfig:
@@ -102,6 +103,7 @@ def preset(env_id: str, algo: str, **overrides: Any) -> AgentConfig:
     `overrides` set top-level fields afterwards."""
     if algo not in ALGOS:
         raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
+    import_env_module(env_id)
     name = env_id.split(":")[-1].split("-")[0]
     task = next((t for key, t in _TASKS.items() if name.startswith(key)), {})
     cfg = AgentConfig(algo=algo)

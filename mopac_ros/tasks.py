@@ -40,6 +40,15 @@ SIM_MOTOR_LIMITS: dict[str, tuple[float, float]] = {
 """Goal limits (rad) of the simulated hand: 0 is open (tendon just taut) and positive closes;
 `twist` 0 centres the power pair. The real hand's table belongs to its driver calibration."""
 
+CONTROL_DT = 0.2
+"""Control period (s): one action per CONTROL_DT; the XM430 closes a finger in about 0.3 s."""
+EPISODE_STEPS = 50
+"""Actions per episode (the paper's robot setting)."""
+EPISODES_PER_EPOCH = 5
+"""Training episodes per epoch (the paper's robot protocol: training after each epoch)."""
+EPOCH_STEPS = EPISODE_STEPS * EPISODES_PER_EPOCH
+"""Env steps per epoch (250), the learner's `epoch_length` on the hand tasks."""
+
 MOTOR_SPEED_SCALE = 5.0
 """Servo speed that maps to 1 in observations (rad/s); the XM430 runs ~4.8 rad/s unloaded."""
 MOTOR_EFFORT_SCALE = 4.1

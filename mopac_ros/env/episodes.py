@@ -12,7 +12,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mopac_ros.tasks import MOTOR_NAMES, SensorReading
+from mopac_ros.tasks import (
+    CONTROL_DT,
+    EPISODE_STEPS,
+    EPISODES_PER_EPOCH,
+    MOTOR_NAMES,
+    SensorReading,
+)
 
 
 @dataclass
@@ -21,13 +27,13 @@ class EnvConfig:
 
     scene: str = "valve"
     """task: valve (penta-valve rotation), knob (round knob) or gaiting (finger gaiting)"""
-    dt: float = 0.2
+    dt: float = CONTROL_DT
     """control period (s): one action per dt"""
     action_timeout: float = 0.1
     """longest wait (s) for the learner's action; after it the hand holds still"""
-    episode_steps: int = 50
+    episode_steps: int = EPISODE_STEPS
     """actions per episode"""
-    episodes_per_epoch: int = 5
+    episodes_per_epoch: int = EPISODES_PER_EPOCH
     """training episodes between evaluation blocks"""
     eval_episodes: int = 1
     """deterministic evaluation episodes after every epoch (0 = none)"""
@@ -68,7 +74,7 @@ class EpisodeSchedule:
     """Episodes 0, 1, ... in cycles of `episodes_per_epoch` training and `eval_episodes`
     evaluation episodes."""
 
-    episodes_per_epoch: int = 5
+    episodes_per_epoch: int = EPISODES_PER_EPOCH
     eval_episodes: int = 1
 
     def is_evaluation(self, episode: int) -> bool:

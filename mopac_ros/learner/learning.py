@@ -60,6 +60,7 @@ class LearnerConfig:
     act_dim: int = 0
     """action size; 0 = from the task's Gymnasium env"""
     seed: int = 0
+    """seed of the agent (network initialisation, sampling)"""
     run_dir: str = "runs/learner"
     """checkpoint.pt, progress.csv, config.json"""
     overrides: list[str] = field(default_factory=list)

@@ -13,15 +13,17 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from mopac_core import termination
+from mopac_core import config, termination
 from mopac_ros.sim.hand_model.model import Randomization
 from mopac_ros.sim.hand_sim import HandSim
-from mopac_ros.tasks import ActionMap, SensorReading, make_task
-
-EPISODE_STEPS = 50
-"""Actions per episode (the paper's robot setting)."""
-CONTROL_DT = 0.2
-"""Seconds of simulated time per action: the XM430 closes a finger in about 0.3 s."""
+from mopac_ros.tasks import (
+    CONTROL_DT,
+    EPISODE_STEPS,
+    EPOCH_STEPS,
+    ActionMap,
+    SensorReading,
+    make_task,
+)
 
 
 class OpenHandEnv(gym.Env):
@@ -113,8 +115,13 @@ class OpenHandEnv(gym.Env):
 
 
 def register_envs() -> None:
-    """Register the three env ids with Gymnasium (idempotent), and the gaiting task's drop rule
-    as the termination function of model rollouts (valve and knob never terminate)."""
+    """Register the three env ids with Gymnasium (idempotent), the gaiting task's drop rule as
+    the termination function of model rollouts (valve and knob never terminate) and the agents'
+    settings on these tasks.
+
+    The hand tasks have no published settings besides the paper's robot protocol: epochs of
+    EPOCH_STEPS (5 episodes of 50 steps), MPR horizon 2 -> 5; one random epoch, the model refit
+    every epoch (model_train_freq 250), target entropy -4 (= -action dim, SAC's default)."""
     for env_id, scene in (("OpenHandValve-v0", "valve"), ("OpenHandKnob-v0", "knob"),
                           ("OpenHandGaiting-v0", "gaiting")):
         if env_id not in gym.registry:
@@ -122,6 +129,10 @@ def register_envs() -> None:
                          max_episode_steps=EPISODE_STEPS)
     gaiting = make_task("gaiting")
     termination.register("OpenHandGaiting", gaiting.dropped)
+    config.register_task("OpenHand", {
+        "target_entropy": -4.0, "mbpo_horizon": (1, 1, 1, 1), "random_steps": EPOCH_STEPS,
+        "epoch_length": EPOCH_STEPS, "mopac_horizon": (0, 10, 2, 5),
+        "mopac_model_train_until_epoch": 1_000_000})
 
 
 register_envs()

@@ -1,4 +1,6 @@
-"""The shipped profiles bringup/config/*.yaml: they load, and name modules that exist."""
+"""The shipped profiles bringup/config/*.yaml and the packages' parameter files
+(PACKAGE/config/*.yaml): they load, name modules that exist and only parameters their nodes
+declare."""
 
 from __future__ import annotations
 
@@ -14,6 +16,10 @@ from bringup.profiles import (
     flatten,
     load_profile,
 )
+from tests.bringup.test_node_parameters import NODES
+
+PARAMS_FILES = sorted(p for p in CONFIG_DIR.parents[1].glob("*/config/*.yaml")
+                      if p.parent != CONFIG_DIR)
 
 # Node modules being written at the same time as bringup (issue 7). Remove a name once its
 # module exists: from then on a typo in a profile fails this test.
@@ -63,3 +69,11 @@ def test_every_parameter_of_a_shipped_profile_is_declared_by_its_node(name):
         declared = declared_parameters()[node["module"]]  # every ROS node is a project node
         unknown = set(flatten(node.get("parameters") or {})) - declared
         assert not unknown, f"{name}: {node['name']} has no parameter(s) {sorted(unknown)}"
+
+
+@pytest.mark.parametrize("path", PARAMS_FILES, ids=lambda p: f"{p.parent.parent.name}/{p.name}")
+def test_every_parameter_of_a_shipped_params_file_is_declared_by_its_node(path):
+    modules = {node: module for module, (node, _) in NODES.items()}
+    for node, body in yaml.safe_load(path.read_text()).items():
+        unknown = set(flatten(body["ros__parameters"])) - declared_parameters()[modules[node]]
+        assert not unknown, f"{path}: {node} has no parameter(s) {sorted(unknown)}"
