@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -37,7 +40,7 @@ from mopac_ros.recorder.mcap_log import (
     adapted_qos,
 )
 from ros_support import topics
-from ros_support.node import SafeNode, declare_config, run
+from ros_support.node import SafeNode, declare_config
 
 
 @dataclass
@@ -255,8 +258,28 @@ class RecorderNode(SafeNode):
 
 
 def main(args: list[str] | None = None) -> None:
-    # McapLogError while starting: a run_dir that holds a run
-    run("recorder", RecorderNode, args, errors=(McapLogError,))
+    """Not `ros_support.node.run`: its KeyboardInterrupt can land inside a write callback and
+    leave the MCAP file without its footer; rclpy's own handler ends the spin between callbacks."""
+    rclpy.init(args=args)
+    node = None
+    failed = False
+    try:
+        node = RecorderNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (McapLogError, ValueError) as exc:  # a run_dir holding a run, a bad parameter
+        rclpy.logging.get_logger("recorder").error(str(exc))
+        failed = True
+    finally:
+        if node is not None:
+            node.make_safe()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if failed:
+        sys.exit(1)
 
 
 if __name__ == "__main__":
