@@ -22,7 +22,6 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -34,7 +33,8 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 
 from mopac_ros.recorder.mcap_writer import McapLogError, RunWriter, Topic, WriterConfig
 from mopac_ros.recorder.qos import QosProfile, adapted_qos
-from ros_support.node import declare_config
+from ros_support import topics
+from ros_support.node import SafeNode, declare_config
 
 
 @dataclass
@@ -114,7 +114,7 @@ def is_hidden(topic: str) -> bool:
     return any(part.startswith("_") for part in topic.split("/"))
 
 
-class RecorderNode(Node):
+class RecorderNode(SafeNode):
     """Raw subscriptions -> RunWriter; graph discovery on a timer; counts on /diagnostics."""
 
     def __init__(self):
@@ -132,7 +132,8 @@ class RecorderNode(Node):
         self.failed: dict[str, str] = {}
         self.write_error = ""
         self._raw_subs: dict[str, Any] = {}
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              topics.EVENT_QOS)
         self.create_timer(cfg.discovery_period, self.discover)
         self.create_timer(cfg.diagnostics_period, self.publish_diagnostics)
         self.create_timer(min(1.0, cfg.max_chunk_age), self.flush_if_old)
@@ -238,8 +239,8 @@ class RecorderNode(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(array)
 
-    def close(self) -> None:
-        """Finish the MCAP file and metadata.yaml."""
+    def make_safe(self) -> None:
+        """Finish the MCAP file and metadata.yaml, so the run stays readable."""
         if not self.writer.closed:
             try:
                 self.writer.close()
@@ -251,6 +252,8 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    """Not `ros_support.node.run`: its KeyboardInterrupt can land inside a write callback and
+    leave the MCAP file without its footer; rclpy's own handler ends the spin between callbacks."""
     rclpy.init(args=args)
     node = None
     failed = False
@@ -266,7 +269,7 @@ def main(args: list[str] | None = None) -> None:
         failed = True
     finally:
         if node is not None:
-            node.close()
+            node.make_safe()
             node.destroy_node()
         rclpy.try_shutdown()
     if failed:
