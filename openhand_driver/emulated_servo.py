@@ -5,6 +5,9 @@ the position follows the goal as a first-order lag (time constant `tau`) with th
 at the profile velocity (or the no-load speed); an obstacle stops it at a given position, and
 then the current rises with the remaining position error up to the current limit. With torque
 off the shaft only moves when something turns it from outside (`external_velocity`).
+With `external_plant` set, an outside physics model (the hardware twin, mopac_ros.sim.twin)
+moves the shaft instead: it sets `position`, `velocity` and `current`, and `advance` only runs
+the Bus Watchdog and publishes the present values; the control table rules stay the same.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ class EmulatedServo:
     obstacle: float | None = None  # counts; the shaft cannot pass it
     external_velocity: float = 0.0  # counts/s imposed from outside while torque is off
     faults: ServoFaults = field(default_factory=ServoFaults)
+    external_plant: bool = False  # an outside physics model moves the shaft (no motor model)
     goal_history: list[int] = field(default_factory=list)
     table: bytearray = field(default_factory=lambda: bytearray(ct.TABLE_SIZE))
     _last_time: float | None = None
@@ -165,7 +169,7 @@ class EmulatedServo:
         if self._last_time is None:
             self._last_time = self._last_contact = now
         self._check_watchdog(now)
-        remaining = now - self._last_time
+        remaining = 0.0 if self.external_plant else now - self._last_time
         while remaining > 1e-9:
             dt = min(remaining, 0.002)
             self._step(dt)

@@ -23,6 +23,8 @@ from ros_support.params import param
 from ros_support.report import ERROR, OK, WARN, StatusReport
 
 COUNTS_S_PER_VELOCITY_UNIT = 0.229 / 60.0 * COUNTS_PER_REV
+DEFAULT_VALVE = Motor("valve", servo_id=1)
+"""The valve servo's default ID and calibration (the valve encoder node's parameters)."""
 
 
 @dataclass

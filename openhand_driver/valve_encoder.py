@@ -19,11 +19,8 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from openhand_driver.bus_params import declare_motor, open_bus
-from openhand_driver.motors import Motor
-from openhand_driver.valve import ValveConfig, ValveEncoder
+from openhand_driver.valve import DEFAULT_VALVE, ValveConfig, ValveEncoder
 from ros_support.node import declare, declare_config, diagnostics, run
-
-DEFAULT_VALVE = Motor("valve", servo_id=1)
 
 
 class ValveEncoderNode(Node):
