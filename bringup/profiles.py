@@ -35,15 +35,16 @@ NODE_PARAMETERS_FILE = Path(__file__).parent / "node_parameters.yaml"
 REPO_DIR = Path(__file__).resolve().parent.parent
 """`${repo}`: the folder holding the project's packages (the repository root of a checkout; of
 an installed wheel, site-packages, where the packages' config files are installed too)."""
-PROFILES = ("sim", "real", "offline", "sim_gaiting")
+PROFILES = ("sim", "real", "offline", "sim_gaiting", "twin")
 
 # Shutdown stages, first to last: the controller stops commanding, actuators make the hardware
-# safe, the learner saves, sensors stop, and the recorder, last, logs all of it.
-SHUTDOWN_ORDER = ("controller", "actuator", "learning", "sensor", "recorder")
+# safe, the learner saves, sensors stop, the recorder logs all of it, and the hardware itself
+# (the twin's emulated servos) goes last, after every node that talks to it.
+SHUTDOWN_ORDER = ("controller", "actuator", "learning", "sensor", "recorder", "hardware")
 DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
 GLOBAL_KEYS = ("ros_domain_id", "discovery_range", "use_sim_time", "run_dir", "shutdown_timeout")
 _NODE_KEYS = {"name", "module", "command", "args", "ros", "parameters", "critical", "role", "env",
-              "stop_timeout"}
+              "stop_timeout", "ready_file"}
 _PROFILE_KEYS = {"profile", *GLOBAL_KEYS, "exit_when", "env", "nodes"}
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 _VAR = re.compile(r"\$\{([^}]*)\}")
@@ -77,6 +78,8 @@ class NodeSpec:
     """extra environment variables of this process"""
     stop_timeout: float | None = None
     """s from SIGINT to SIGTERM (and SIGTERM to SIGKILL); None = the profile's shutdown_timeout"""
+    ready_file: str | None = None
+    """the next node starts once the node has made this file (e.g. the twin's ports are up)"""
 
 
 @dataclass
@@ -215,10 +218,13 @@ def _parse_node(item: Any, where: str) -> NodeSpec:
     stop_timeout = item.get("stop_timeout")
     if stop_timeout is not None:
         stop_timeout = _seconds(stop_timeout, f"{where}: stop_timeout")
+    ready_file = item.get("ready_file")
+    if ready_file is not None and not (isinstance(ready_file, str) and ready_file):
+        raise ProfileError(f"{where}: `ready_file` must be a path")
     return NodeSpec(name=name, role=role, module=module, command=command,
                     args=[str(a) for a in args], ros=ros, parameters=dict(parameters),
                     critical=critical, env=_str_map(item.get("env"), f"{where}: env"),
-                    stop_timeout=stop_timeout)
+                    stop_timeout=stop_timeout, ready_file=ready_file)
 
 
 def _seconds(value: Any, where: str) -> float:
@@ -317,7 +323,7 @@ def flatten(params: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def resolve(profile: Profile, stamp: str) -> Profile:
     """Substitute ${profile}, ${stamp} and ${repo} (REPO_DIR) in run_dir (then made absolute),
-    and these and ${run_dir} in parameters, args, commands and env values."""
+    and these and ${run_dir} in parameters, args, commands, env values and ready files."""
     variables = {"profile": profile.name, "stamp": stamp, "repo": str(REPO_DIR)}
     run_dir = _substitute(profile.run_dir, variables, "run_dir")
     variables["run_dir"] = str(Path(os.path.expanduser(run_dir)).absolute())
@@ -329,7 +335,8 @@ def resolve(profile: Profile, stamp: str) -> Profile:
         nodes.append(replace(
             n, args=sub(n.args), command=None if n.command is None else sub(n.command),
             parameters={k: sub(v) for k, v in flatten(n.parameters).items()},
-            env={k: sub(v) for k, v in n.env.items()}))
+            env={k: sub(v) for k, v in n.env.items()},
+            ready_file=None if n.ready_file is None else sub(n.ready_file)))
     env = {k: _substitute(v, variables, "env") for k, v in profile.env.items()}
     return replace(profile, run_dir=variables["run_dir"], nodes=nodes, env=env)
 

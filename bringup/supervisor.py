@@ -42,6 +42,7 @@ from bringup.profiles import CONFIG_DIR, NodeSpec, Profile, params_document
 
 POLL = 0.05  # s between checks of the processes and of received signals
 KILL_WAIT = 5.0  # s to wait for a process after SIGKILL
+READY_TIMEOUT = 120.0  # s for a node to make its `ready_file`
 ESCALATION = (signal.SIGINT, signal.SIGTERM, signal.SIGKILL)
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 PARENT_DEATH_SIGNAL = signal.SIGTERM
@@ -279,6 +280,8 @@ class Supervisor:
                                "fires when the thread that forked a node ends")
         spec = proc.spec
         cmd = self.command(spec)
+        if spec.ready_file is not None and os.path.lexists(spec.ready_file):
+            os.unlink(spec.ready_file)  # from an earlier start of this run
         proc.log = (self.run_dir / "logs" / f"{spec.name}.log").open("a", encoding="utf-8")
         proc.log.write(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(cmd)}\n")
         try:
@@ -294,6 +297,24 @@ class Supervisor:
         proc.reader.start()
         self.say(f"started {spec.name} ({spec.role}{', critical' if spec.critical else ''}) "
                  f"pid {proc.popen.pid}: {' '.join(cmd)}")
+        return self._wait_ready(proc)
+
+    def _wait_ready(self, proc: Process) -> bool:
+        """Wait for the node's `ready_file` (if it has one) before the next node starts; False
+        if that ends the graph (a critical node neither ready in READY_TIMEOUT s nor alive)."""
+        ready = proc.spec.ready_file
+        if ready is None:
+            return True
+        deadline = time.monotonic() + READY_TIMEOUT
+        while not os.path.exists(ready):
+            if self._signals or not proc.alive():  # _check reports a death
+                return True
+            if time.monotonic() > deadline:
+                self._report(f"{proc.spec.name} did not make {ready} in {READY_TIMEOUT:.0f} s",
+                             fatal=proc.spec.critical)
+                return not proc.spec.critical
+            time.sleep(POLL)
+        self.say(f"{proc.spec.name} is ready ({ready})")
         return True
 
     def _supervise(self) -> None:

@@ -25,10 +25,11 @@ from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import CameraInfo, Image, JointState
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
+from mopac_ros.sim.camera import CameraPublisher
 from mopac_ros.sim.hand_model.model import Randomization
 from mopac_ros.sim.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
@@ -95,9 +96,8 @@ class SimNode(Node):
         self.valve_pub = self.create_publisher(JointState, "/valve/joint_states",
                                                qos_profile_sensor_data)
         self.truth_pub = self.create_publisher(PoseStamped, "/sim/object_pose", 10)
-        self.image_pub = self.create_publisher(Image, "/camera/image_raw", qos_profile_sensor_data)
-        self.info_pub = self.create_publisher(CameraInfo, "/camera/camera_info",
-                                              qos_profile_sensor_data)
+        self.camera = CameraPublisher(self, self.sim, c.image_width, c.image_height,
+                                      c.camera_frame)
         self.pose_pub = self.create_publisher(PoseStamped, "/object/pose", 10)
         self.visible_pub = self.create_publisher(Bool, "/object/visible", 10)
         # every transition kept for late or slow subscribers, as the crane node does
@@ -118,7 +118,6 @@ class SimNode(Node):
         self._valve_msg = JointState(name=["valve"])
         self._pose_msg = PoseStamped()
         self._pose_msg.header.frame_id = c.palm_frame
-        self._camera_info = self.camera_info()
         self.torque_state.update(self.sim.enabled)
         self._running = True
         self._thread = threading.Thread(target=self.run_physics, daemon=True)
@@ -272,22 +271,7 @@ class SimNode(Node):
                 self.publish_pose(self.pose_pub, pose, stamp)
             self.visible_pub.publish(Bool(data=visible))
             return
-        c = self.config
-        image = Image(height=c.image_height, width=c.image_width, encoding="rgb8",
-                      is_bigendian=0, step=3 * c.image_width, data=frame.tobytes())
-        image.header.stamp, image.header.frame_id = stamp, c.camera_frame
-        self._camera_info.header = image.header
-        self.image_pub.publish(image)
-        self.info_pub.publish(self._camera_info)
-
-    def camera_info(self) -> CameraInfo:
-        """Calibration of the rendered camera (pinhole, no distortion)."""
-        c = self.config
-        fx, fy, cx, cy = self.sim.camera_intrinsics(c.image_width, c.image_height)
-        return CameraInfo(height=c.image_height, width=c.image_width, distortion_model="plumb_bob",
-                          d=[0.0] * 5, k=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
-                          r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                          p=[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+        self.camera.publish(frame, stamp)
 
     def publish_diagnostics(self) -> None:
         with self.lock:

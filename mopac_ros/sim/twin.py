@@ -60,10 +60,16 @@ VALVE_KP = 5.0
 """N·m/rad: position gain of the valve servo with torque on (homing; no MJCF actuator)."""
 VALVE_KD = 0.5
 """N·m·s/rad: its damping gain."""
+GEARBOX_BREAKAWAY = 0.12
+"""N·m: torque that back-drives an XM430's gearbox (the valve joint's friction loss). The
+winch's gearbox holds with torque off: its actuator keeps the joint where torque went off with
+at most this torque, so a hanging apple does not unwind it."""
 DROP_FORCE = 20.0
 """N, downwards on the apple while an injected drop lasts."""
-DROP_TIME = 0.3
-"""s an injected drop pulls the apple."""
+DROP_TIME = 0.5
+"""s an injected drop pulls the apple at most..."""
+DROP_DISTANCE = 0.06
+"""m: ... and no further below where it was (then it falls by itself)."""
 
 
 @dataclass
@@ -83,6 +89,9 @@ class CoupledServo:
     """joint units per servo rad"""
     offset: float = 0.0
     """joint position at the servo angle 0"""
+    hold_force: float = 0.0
+    """joint units: the force the gearbox holds with torque off (0: none, it is back-driven)"""
+    held_at: float | None = None
     load: float = 0.0
     """injected external torque at the servo (N·m, servo direction)"""
     at_limit_since: float | None = None
@@ -156,9 +165,10 @@ class Twin:
             joint = m.joint("winch")
             d.qpos[joint.qposadr[0]] = d.ctrl[act] = WINCH_REST
             self._couple("crane", motor, joint, act, float(m.actuator_forcerange[act, 1]),
-                         gear=winch.spool_radius, offset=WINCH_REST)
+                         gear=winch.spool_radius, offset=WINCH_REST,
+                         hold_force=GEARBOX_BREAKAWAY / winch.spool_radius)
         self._hand_names = [c.motor.name for c in self.coupled["hand"]]
-        self._drop_until = -math.inf
+        self._drop_until, self._drop_below = -math.inf, 0.0
         self._apple = m.body("apple").id if self.sim.has_object else None
         self._start: float | None = None
         self._steps = 0
@@ -168,12 +178,13 @@ class Twin:
             c.servo.factory_defaults()  # power-on registers at the joint's start position
 
     def _couple(self, bus: str, motor: Motor, joint: Any, actuator: int | None,
-                max_force: float, gear: float = 1.0, offset: float = 0.0) -> None:
+                max_force: float, gear: float = 1.0, offset: float = 0.0,
+                hold_force: float = 0.0) -> None:
         servo = self.buses[bus].servo(motor.servo_id)
         servo.external_plant = True
         self.coupled[bus].append(CoupledServo(servo, motor, int(joint.qposadr[0]),
                                               int(joint.dofadr[0]), actuator, max_force, gear,
-                                              offset))
+                                              offset, hold_force))
 
     def all_coupled(self) -> list[CoupledServo]:
         return [c for bus in BUSES for c in self.coupled[bus]]
@@ -224,17 +235,23 @@ class Twin:
                 applied += float(np.clip(VALVE_KP * error - VALVE_KD * d.qvel[c.dof],
                                          -limit, limit))
             else:
+                target = c.target()
+                if c.hold_force and not limit:  # the gearbox holds where torque went off
+                    c.held_at = d.qpos[c.qpos] if c.held_at is None else c.held_at
+                    target, limit = c.held_at, c.hold_force
+                else:
+                    c.held_at = None
                 m.actuator_forcerange[c.actuator] = (-limit, limit)
                 if c.actuator == self._winch_actuator:
-                    d.ctrl[c.actuator] = np.clip(c.target(), *m.actuator_ctrlrange[c.actuator])
+                    d.ctrl[c.actuator] = np.clip(target, *m.actuator_ctrlrange[c.actuator])
                 else:
-                    hand_goals[c.motor.name] = c.target()
+                    hand_goals[c.motor.name] = target
             d.qfrc_applied[c.dof] = applied
         if hand_goals:
             self.sim.set_goals(hand_goals)  # clipped to the sim hand's travel
         if self._apple is not None:
-            down = DROP_FORCE if self.sim.time < self._drop_until else 0.0
-            d.xfrc_applied[self._apple, 2] = -down
+            pulled = self.sim.time < self._drop_until and d.xpos[self._apple, 2] > self._drop_below
+            d.xfrc_applied[self._apple, 2] = -DROP_FORCE if pulled else 0.0
 
     def _pull(self, coupled: list[CoupledServo], now: float) -> None:
         """Present position, velocity and current of each servo from the scene."""
@@ -242,8 +259,8 @@ class Twin:
         for c in coupled:
             if c.actuator is None:
                 force = d.qfrc_applied[c.dof] - c.motor.direction * c.load / c.gear
-            else:
-                force = d.actuator_force[c.actuator]
+            else:  # the motor's force (none with torque off, whatever the gearbox holds)
+                force = d.actuator_force[c.actuator] if c.servo.torque_on else 0.0
             c.set_present(float(d.qpos[c.qpos]), float(d.qvel[c.dof]), float(force), now,
                           self.overload_time)
 
@@ -274,6 +291,7 @@ class Twin:
             if self._apple is None:
                 raise ValueError(f"no object to drop in scene {self.sim.scene}")
             self._drop_until = self.sim.time + DROP_TIME
+            self._drop_below = self.sim.data.xpos[self._apple, 2] - DROP_DISTANCE
             return "object dropped"
         if "servo" not in fault:
             raise ValueError(f"a fault names a servo, drop_object or clear: {fault}")

@@ -32,7 +32,7 @@ def test_profile_loads_and_its_modules_exist(name, tmp_path):
 
 def test_shipped_profiles_are_the_designed_graphs(tmp_path):
     sim, real, offline, gaiting = (load_profile(CONFIG_DIR / f"{n}.yaml", run_dir=str(tmp_path))
-                                   for n in PROFILES)
+                                   for n in ("sim", "real", "offline", "sim_gaiting"))
     assert {n.module for n in gaiting.nodes} == {n.module for n in sim.nodes}
     assert {n.module for n in sim.nodes} == {
         "mopac_ros.sim", "apriltag_tracker.tracker", "mopac_ros.env", "mopac_ros.learner",
@@ -51,6 +51,35 @@ def test_shipped_profiles_are_the_designed_graphs(tmp_path):
         assert p.node("env").role == "controller" and p.nodes[-1].name == "env"
         assert p.node("learner").parameters["run_dir"] == str(tmp_path)
     assert {n.name for n in real.nodes if n.role == "actuator"} == {"hand_driver", "crane"}
+
+
+BUS_LINKS = {"hand_driver": "hand", "valve_encoder": "valve", "crane": "crane"}
+
+
+def test_the_twin_profile_is_the_real_one_with_the_twins_ports_and_camera(tmp_path):
+    """Only the ports, the camera source (with the sim camera's calibration) and the tag differ;
+    the twin starts first, is ready before the others start and is stopped last."""
+    real, twin = (load_profile(CONFIG_DIR / f"{n}.yaml", run_dir=str(tmp_path))
+                  for n in ("real", "twin"))
+    first = twin.nodes[0]
+    assert first.module == "mopac_ros.sim.twin_node" and first.role == SHUTDOWN_ORDER[-1]
+    links = first.parameters["link_dir"]
+    assert first.ready_file == f"{links}/ready" and links.startswith(str(tmp_path))
+    assert [n.name for n in twin.nodes[1:]] == [n.name for n in real.nodes]
+    camera = {"source": "", "calibration_file": "", "tag_size": 0.0288}
+    for r, t in zip(real.nodes, twin.nodes[1:], strict=True):
+        differ = {k for k in {*r.parameters, *t.parameters}
+                  if r.parameters.get(k) != t.parameters.get(k)}
+        if r.name == "tracker":
+            assert {k: t.parameters[k] for k in differ} == camera
+            assert t.args[-2].endswith("tracker_sim.yaml") and not r.args
+        else:
+            assert differ <= {"port"} and (r.args, r.role, r.critical) == (t.args, t.role,
+                                                                           t.critical)
+            if differ:
+                assert t.parameters["port"] == f"{links}/{BUS_LINKS[r.name]}"
+    for key in ("use_sim_time", "discovery_range", "shutdown_timeout", "env"):
+        assert getattr(real, key) == getattr(twin, key)
 
 
 @pytest.mark.parametrize("name", PROFILES)

@@ -16,6 +16,7 @@ NODES = {
     "openhand_driver.valve_encoder": ("valve_encoder", {"port": "emulated"}),
     "reset_crane.crane": ("reset_crane", {"port": "emulated"}),
     "mopac_ros.sim": ("sim", {"render": False}),
+    "mopac_ros.sim.twin_node": ("twin", {"render": False}),
     "apriltag_tracker.tracker": ("apriltag_tracker", {}),
     "mopac_ros.recorder": ("recorder", {"run_dir": "{tmp}/recording"}),
     "mopac_ros.learner": ("mopac_learner", {"run_dir": "{tmp}/learner"}),

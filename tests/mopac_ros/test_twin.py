@@ -174,3 +174,17 @@ def test_the_winch_winds_the_tether_and_a_dropped_apple_hangs_on_it():
     finally:
         bus.close()
         twin.close()
+
+
+def test_the_winch_holds_a_hanging_apple_with_torque_off():
+    clock = Clock()
+    twin = Twin("gaiting", seed=0, clock=clock).start()
+    try:
+        twin.inject({"drop_object": True})
+        run(twin, clock, 2.0)  # never switched on: torque off from power-up
+        assert twin.sim.object_pose()[0][2] < -0.15  # hanging on the tether
+        _, winch = twin.servo(20)
+        sag = (2048 - winch.position) * 2 * math.pi / 4096 * 0.015  # m of tether unwound
+        assert not winch.torque_on and winch.current == 0 and abs(sag) < 0.006
+    finally:
+        twin.close()

@@ -1,0 +1,198 @@
+"""The hardware twin node: a MuJoCo scene at real time behind the robot's emulated Dynamixel
+buses, for the `real` profile's own nodes (bringup/config/twin.yaml).
+
+    python -m mopac_ros.sim.twin_node --ros-args -p scene:=gaiting -p link_dir:=/tmp/twin
+
+A physics thread steps `Twin` (mopac_ros.sim.twin) to the wall clock, one timestep at a time,
+and renders the camera. The buses serve on ptys, linked as LINK_DIR/hand, LINK_DIR/valve and
+LINK_DIR/crane (the ports of the hand driver, valve encoder and crane); LINK_DIR/ready appears
+once they serve. Publishes /camera/image_raw + /camera/camera_info (as a camera driver), the
+scene's ground truth on /twin/joint_states (hand joints, `valve`, `winch` in m) and, with an
+object, /sim/object_pose (palm frame, as the sim node), and /diagnostics (every servo's torque,
+goal, present position, current, hardware error). Faults come on /twin/fault (std_msgs/String,
+a YAML mapping, see `Twin.inject`: `{servo: 11, load: -3.0}`, `{drop_object: true}`,
+`{clear: true}`). It never sends an instruction: on exit it logs every servo's Torque Enable as
+the drivers left it.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import rclpy
+import yaml
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from mopac_ros.sim.camera import CameraPublisher
+from mopac_ros.sim.twin import BUSES, Twin
+from ros_support.node import declare_config, diagnostics, run
+from ros_support.params import param
+from ros_support.report import OK, WARN, StatusReport
+
+
+@dataclass
+class TwinNodeConfig:
+    """Parameters of the twin node (each one a read-only ROS parameter of the same name)."""
+
+    scene: str = param("valve", "MJCF scene: valve, knob or gaiting")
+    link_dir: str = param("", "folder for the bus links hand, valve, crane and the `ready` file "
+                              "('' = none; the ptys' paths are logged)")
+    seed: int = param(0, "seed of the scene's random numbers (valve start angle)")
+    overload_time: float = param(2.0, "s at the current limit before a servo latches Overload")
+    render: bool = param(True, "render and publish the camera")
+    camera_rate: float = param(10.0, "Hz, camera frames")
+    image_width: int = param(320, "camera image width (px)")
+    image_height: int = param(240, "camera image height (px)")
+    camera_frame: str = param("camera", "frame_id of camera images")
+    palm_frame: str = param("palm", "frame_id of ground-truth object poses")
+    truth_rate: float = param(50.0, "Hz, /twin/joint_states")
+
+
+class TwinNode(Node):
+    """Thin ROS shell around `Twin`; the physics runs in its own thread."""
+
+    def __init__(self) -> None:
+        super().__init__("twin")
+        self.config = c = declare_config(self, TwinNodeConfig)
+        if c.camera_rate <= 0 or c.truth_rate <= 0:
+            raise ValueError("camera_rate and truth_rate must be positive")
+        self.twin = Twin(c.scene, seed=c.seed, overload_time=c.overload_time).start()
+        self.camera = CameraPublisher(self, self.twin.sim, c.image_width, c.image_height,
+                                      c.camera_frame) if c.render else None
+        self.truth_pub = self.create_publisher(JointState, "/twin/joint_states",
+                                               qos_profile_sensor_data)
+        self.pose_pub = self.create_publisher(PoseStamped, "/sim/object_pose", 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(String, "/twin/fault", self.on_fault,
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_timer(1.0, self.on_diagnostics)
+        self.faults: list[str] = []
+        self.measured_rtf = 0.0
+        self._running = True
+        self._links: list[Path] = []
+        for name in BUSES:
+            path = self.twin.buses[name].path
+            self.get_logger().info(f"{name} bus (ids {sorted(self.twin.buses[name].servos)}) "
+                                   f"on {path}")
+            if c.link_dir:
+                self._links.append(_link(Path(c.link_dir) / name, path))
+        self._thread = threading.Thread(target=self.run_physics, daemon=True)
+        self._thread.start()
+
+    def on_fault(self, msg: String) -> None:
+        try:
+            fault = yaml.safe_load(msg.data)
+            if not isinstance(fault, dict):
+                raise ValueError(f"a fault is a YAML mapping, not {msg.data!r}")
+            note = self.twin.inject(fault)
+        except (ValueError, yaml.YAMLError) as error:
+            self.get_logger().error(f"fault not injected: {error}")
+            return
+        self.faults.append(note)
+        self.get_logger().warning(f"fault injected: {note}")
+
+    # --- physics thread ----------------------------------------------------------------------
+    def run_physics(self) -> None:
+        """The physics loop; an error in it is logged and shuts the node down. Its end frees
+        the renderer here, on the thread whose GL context it uses."""
+        try:
+            self._physics_loop()
+        except Exception as error:
+            if self.context.ok():
+                self.get_logger().fatal(f"physics loop failed: {error!r}")
+                self.context.try_shutdown()
+        finally:
+            self.twin.sim.close()
+
+    def _physics_loop(self) -> None:
+        c, twin = self.config, self.twin
+        timestep = twin.sim.timestep
+        start = time.monotonic()
+        twin.advance(start)
+        sim_start = twin.sim.time
+        if c.link_dir:
+            ready = Path(c.link_dir) / "ready"
+            ready.write_text("".join(f"{n}: {twin.buses[n].path}\n" for n in BUSES))
+            self._links.append(ready)
+            self.get_logger().info(f"buses ready, linked in {c.link_dir}")
+        next_frame = next_truth = start
+        while self._running and rclpy.ok(context=self.context):
+            now = time.monotonic()
+            twin.advance(now)
+            self.measured_rtf = (twin.sim.time - sim_start) / max(now - start, 1e-9)
+            stamp = self.get_clock().now().to_msg()
+            if now >= next_truth:
+                next_truth = max(next_truth + 1.0 / c.truth_rate, now)
+                names, positions = twin.truth()
+                msg = JointState(name=names, position=positions)
+                msg.header.stamp = stamp
+                self.truth_pub.publish(msg)
+            if now >= next_frame:
+                next_frame = max(next_frame + 1.0 / c.camera_rate, now)
+                if twin.sim.has_object:
+                    self.publish_pose(stamp)
+                if self.camera is not None:
+                    self.camera.publish(twin.sim.render(c.image_width, c.image_height), stamp)
+            ahead = start + (round((twin.sim.time - sim_start) / timestep) + 1) * timestep \
+                - time.monotonic()
+            if ahead > 0:
+                time.sleep(ahead)
+
+    def publish_pose(self, stamp: Time) -> None:
+        position, quaternion = self.twin.sim.object_pose()
+        msg = PoseStamped()
+        msg.header.stamp, msg.header.frame_id = stamp, self.config.palm_frame
+        p, q = msg.pose.position, msg.pose.orientation
+        p.x, p.y, p.z = position.tolist()
+        q.w, q.x, q.y, q.z = quaternion.tolist()
+        self.pose_pub.publish(msg)
+
+    def on_diagnostics(self) -> None:
+        values = {"scene": self.twin.sim.scene, "real_time_factor": f"{self.measured_rtf:.2f}",
+                  "faults_injected": str(len(self.faults)), **self.twin.report()}
+        torque = self.twin.torque_states()
+        level = OK if self.measured_rtf > 0.9 else WARN
+        message = f"servos with torque on: {sorted(i for i, on in torque.items() if on)}"
+        report = StatusReport("twin", level, message, "mujoco", values)
+        self.diag_pub.publish(diagnostics(self, [report]))
+
+    def make_safe(self) -> None:
+        """Log every servo's Torque Enable as the drivers left it, stop the physics, close the
+        buses and remove the links."""
+        torque = self.twin.torque_states()
+        print("servo torque at exit: " + ", ".join(
+            f"{i} {'on' if on else 'off'}" for i, on in sorted(torque.items())), flush=True)
+        self._running = False
+        self._thread.join(5.0)
+        self.twin.close()
+        for link in self._links:
+            link.unlink(missing_ok=True)
+
+
+def _link(link: Path, target: str) -> Path:
+    """Make (or replace, atomically) the symlink `link` -> `target`."""
+    link.parent.mkdir(parents=True, exist_ok=True)
+    tmp = link.with_name(f".{link.name}.{os.getpid()}")
+    if tmp.is_symlink():
+        tmp.unlink()
+    tmp.symlink_to(target)
+    tmp.replace(link)
+    return link
+
+
+def main(args: list[str] | None = None) -> None:
+    run("twin", TwinNode, args, threads=2)
+
+
+if __name__ == "__main__":
+    main()
