@@ -50,6 +50,10 @@ WINCH_REST = 0.34
 """Winch joint position (m) where the winch servo starts (its rest, 0 m wound in): the tether
 slack with the apple in the grasp, and a dropped apple hanging on it 0.15 m of tether
 (the crane's default `palm_wound`) below its place at the palm."""
+WINCH_STIFFNESS = 3000.0
+"""N/m: the winch actuator's position gain in the twin (the MJCF's 300 N/m is the sim crane's);
+a real XM430's position loop holds its spool to a few counts, so under the tether's load the
+twin's winch, like the real one, stays within the crane's 3 mm tolerance of its goal."""
 WINCH_START_COUNTS = 2048
 """Present Position of the winch servo at its rest."""
 OVERLOAD_TIME = 2.0
@@ -164,6 +168,8 @@ class Twin:
             motor = Motor("winch", winch.servo_id, winch.direction, WINCH_START_COUNTS)
             joint = m.joint("winch")
             d.qpos[joint.qposadr[0]] = d.ctrl[act] = WINCH_REST
+            m.actuator_gainprm[act, 0], m.actuator_biasprm[act, 1] = (WINCH_STIFFNESS,
+                                                                      -WINCH_STIFFNESS)
             self._couple("crane", motor, joint, act, float(m.actuator_forcerange[act, 1]),
                          gear=winch.spool_radius, offset=WINCH_REST,
                          hold_force=GEARBOX_BREAKAWAY / winch.spool_radius)

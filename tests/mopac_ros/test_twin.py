@@ -9,12 +9,14 @@ import math
 import numpy as np
 import pytest
 
-from mopac_ros.sim.twin import WINCH_REST, Twin
+from mopac_ros.sim.twin import Twin
+from mopac_ros.tasks import MOTOR_NAMES, GaitingTask
 from openhand_driver import control_table as ct
 from openhand_driver.bus import DynamixelBus
 from openhand_driver.hand_controller import HandConfig, HandController
 from openhand_driver.motors import default_hand
 from openhand_driver.valve import DEFAULT_VALVE, ValveEncoder
+from reset_crane.sequence import Phase, ResetSequence
 from reset_crane.winch import DynamixelWinch
 from tests.openhand_driver.emulation import LATENCY_MS
 
@@ -146,33 +148,43 @@ def test_the_valve_encoder_reads_the_scenes_valve_over_several_turns(valve_twin)
     assert valve.read(clock.now).angle == pytest.approx(angle, abs=5e-3)
 
 
-def test_the_winch_winds_the_tether_and_a_dropped_apple_hangs_on_it():
+def test_the_cranes_reset_through_the_winch_brings_a_dropped_apple_back_to_the_palm():
+    """The crane node's own ResetSequence with its default lengths over the twin's winch."""
     clock = Clock()
     twin = Twin("gaiting", seed=0, clock=clock).start()
-    bus = DynamixelBus(twin.buses["crane"].path, latency_ms=LATENCY_MS)
-    bus.open()
+    buses = {n: DynamixelBus(twin.buses[n].path, latency_ms=LATENCY_MS) for n in ("hand", "crane")}
+    for bus in buses.values():
+        bus.open()
     try:
-        winch = DynamixelWinch(bus)
-        assert winch.setup() is None
-        assert winch.read().wound == pytest.approx(0.0, abs=1e-3)
-        # a dropped apple falls out of the open hand onto the tether
-        twin.inject({"drop_object": True})
-        run(twin, clock, 1.5)
-        z_hanging = twin.sim.object_pose()[0][2]
-        assert z_hanging < -0.15
-        # 0.15 m wound in (the crane's palm_wound) draws it back to the palm
-        for k in range(1, 76):
-            winch.command(0.002 * k)
-            run(twin, clock, 0.05)
-        run(twin, clock, 1.0)
-        assert winch.read().wound == pytest.approx(0.15, abs=0.005)
-        winch_joint = twin.sim.data.qpos[twin.sim.model.joint("winch").qposadr[0]]
-        assert winch_joint == pytest.approx(WINCH_REST + 0.15, abs=0.005)
-        assert twin.sim.object_pose()[0][2] > -0.07
-        winch.release()
-        assert twin.torque_states()[20] is False
+        hand = HandController(buses["hand"], default_hand(), HandConfig())
+        hand.setup()
+        hand.enable(True, clock.now)
+        winch = DynamixelWinch(buses["crane"])
+        assert winch.setup() is None and twin.torque_states()[20]
+        nominal = GaitingTask().nominal_position[2]
+        assert twin.sim.object_pose()[0][2] == pytest.approx(nominal, abs=0.005)
+        twin.inject({"drop_object": True})  # out of the grasp, onto the tether
+        hand.command(list(MOTOR_NAMES), [0.0] * 4, clock.now)  # the env's home pose: open
+        run(twin, clock, 1.5, lambda: hand.cycle(clock.now))
+        assert twin.sim.object_pose()[0][2] < nominal - 0.15
+        sequence = ResetSequence(winch)
+        assert sequence.start(clock.now)[0]
+        heights: dict[Phase, list[float]] = {}
+
+        def step() -> None:
+            hand.cycle(clock.now)
+            phase = sequence.step(clock.now)
+            heights.setdefault(phase, []).append(twin.sim.object_pose()[0][2])
+
+        while sequence.running and clock.now < 60.0:
+            run(twin, clock, 0.02, step)
+        assert sequence.result[0], sequence.result
+        assert [t.target for t in sequence.transitions] == [
+            Phase.LIFTING, Phase.HOLDING, Phase.LOWERING, Phase.RELEASING, Phase.IDLE]
+        assert max(heights[Phase.HOLDING]) == pytest.approx(nominal, abs=0.015)  # at the palm
     finally:
-        bus.close()
+        for bus in buses.values():
+            bus.close()
         twin.close()
 
 
