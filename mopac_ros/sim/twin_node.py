@@ -3,21 +3,22 @@ buses, for the `real` profile's own nodes (bringup/config/twin.yaml).
 
     python -m mopac_ros.sim.twin_node --ros-args -p scene:=gaiting -p link_dir:=/tmp/twin
 
-A physics thread steps `Twin` (mopac_ros.sim.twin) to the wall clock, one timestep at a time,
-and renders the camera. The buses serve on ptys, linked as LINK_DIR/hand, LINK_DIR/valve and
-LINK_DIR/crane (the ports of the hand driver, valve encoder and crane); LINK_DIR/ready appears
-once they serve. Publishes /camera/image_raw + /camera/camera_info (as a camera driver), the
-scene's ground truth on /twin/joint_states (hand joints, `valve`, `winch` in m) and, with an
-object, /sim/object_pose (palm frame, as the sim node), and /diagnostics (every servo's torque,
-goal, present position, current, hardware error). Faults come on /twin/fault (std_msgs/String,
-a YAML mapping, see `Twin.inject`: `{servo: 11, load: -3.0}`, `{drop_object: true}`,
-`{clear: true}`). It never sends an instruction: on exit it logs every servo's Torque Enable as
-the drivers left it.
+A physics thread steps `Twin` (mopac_ros.sim.twin) to the wall clock, one timestep at a time;
+a child process renders the camera (`Camera`). The buses serve on ptys, linked as
+LINK_DIR/hand, LINK_DIR/valve and LINK_DIR/crane (the ports of the hand driver, valve encoder
+and crane); LINK_DIR/ready appears once they serve. Publishes /camera/image_raw and
+/camera/camera_info (as a camera driver), the scene's ground truth on /twin/joint_states (hand
+joints, `valve`, `winch` in m) and, with an object, /sim/object_pose (palm frame, as the sim
+node), and /diagnostics (every servo's torque, goal, present position, current, hardware
+error). Faults come on /twin/fault (std_msgs/String, a YAML mapping, see `Twin.inject`:
+`{servo: 11, load: -3.0}`, `{drop_object: true}`, `{clear: true}`). It never sends an
+instruction: on exit it logs every servo's Torque Enable as the drivers left it.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -34,7 +35,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from mopac_ros.sim.camera import CameraPublisher
-from mopac_ros.sim.twin import BUSES, Twin
+from mopac_ros.sim.twin import BUSES, Camera, Twin
 from ros_support.node import declare_config, diagnostics, run
 from ros_support.params import param
 from ros_support.report import OK, WARN, StatusReport
@@ -69,6 +70,7 @@ class TwinNode(Node):
         self.twin = Twin(c.scene, seed=c.seed, overload_time=c.overload_time).start()
         self.camera = CameraPublisher(self, self.twin.sim, c.image_width, c.image_height,
                                       c.camera_frame) if c.render else None
+        self.renderer = Camera(c.scene, c.image_width, c.image_height) if c.render else None
         self.truth_pub = self.create_publisher(JointState, "/twin/joint_states",
                                                qos_profile_sensor_data)
         self.pose_pub = self.create_publisher(PoseStamped, "/sim/object_pose", 10)
@@ -103,16 +105,13 @@ class TwinNode(Node):
 
     # --- physics thread ----------------------------------------------------------------------
     def run_physics(self) -> None:
-        """The physics loop; an error in it is logged and shuts the node down. Its end frees
-        the renderer here, on the thread whose GL context it uses."""
+        """The physics loop; an error in it is logged and shuts the node down."""
         try:
             self._physics_loop()
         except Exception as error:
             if self.context.ok():
                 self.get_logger().fatal(f"physics loop failed: {error!r}")
                 self.context.try_shutdown()
-        finally:
-            self.twin.sim.close()
 
     def _physics_loop(self) -> None:
         c, twin = self.config, self.twin
@@ -141,8 +140,11 @@ class TwinNode(Node):
                 next_frame = max(next_frame + 1.0 / c.camera_rate, now)
                 if twin.sim.has_object:
                     self.publish_pose(stamp)
-                if self.camera is not None:
-                    self.camera.publish(twin.sim.render(c.image_width, c.image_height), stamp)
+                if self.renderer is not None:  # skipped while the last frame still renders
+                    self.renderer.request(twin.sim.data.qpos.copy(), stamp)
+            frame = self.renderer.poll() if self.renderer is not None else None
+            if frame is not None:
+                self.camera.publish(frame[1], frame[0])  # stamped with its state's time
             ahead = start + (round((twin.sim.time - sim_start) / timestep) + 1) * timestep \
                 - time.monotonic()
             if ahead > 0:
@@ -174,6 +176,8 @@ class TwinNode(Node):
             f"{i} {'on' if on else 'off'}" for i, on in sorted(torque.items())), flush=True)
         self._running = False
         self._thread.join(5.0)
+        if self.renderer is not None:
+            self.renderer.close()
         self.twin.close()
         for link in self._links:
             link.unlink(missing_ok=True)
@@ -191,6 +195,7 @@ def _link(link: Path, target: str) -> Path:
 
 
 def main(args: list[str] | None = None) -> None:
+    sys.setswitchinterval(0.001)  # a bus thread woken by a request gets the GIL within 1 ms
     run("twin", TwinNode, args, threads=2)
 
 
