@@ -4,6 +4,8 @@ shared by the sim node and the hardware twin."""
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.node import Node
@@ -29,8 +31,10 @@ class CameraPublisher:
 
     def publish(self, frame: np.ndarray, stamp: Time) -> None:
         """One frame (uint8, shape (height, width, 3)) and its camera_info, stamped `stamp`."""
+        # array('B'): the message takes it as is; bytes would be checked value by value in
+        # Python (~0.1 s a 640x480 frame, holding the GIL)
         image = Image(height=self.height, width=self.width, encoding="rgb8", is_bigendian=0,
-                      step=3 * self.width, data=frame.tobytes())
+                      step=3 * self.width, data=array("B", frame.tobytes()))
         image.header.stamp, image.header.frame_id = stamp, self.frame_id
         self.info.header = image.header
         self.image_pub.publish(image)

@@ -15,17 +15,11 @@ with no joint in the scene (the winch in `valve`, the valve in `gaiting`) keeps 
     twin = Twin("gaiting").start()     # the buses serve on ptys: twin.buses["hand"].path
     twin.advance(now)                  # often: registers -> physics, step to `now`, back
     twin.close()
-
-`Camera` renders the scene's camera in a child process: MuJoCo's renderer holds the GIL for a
-whole frame (45 ms here, more on a loaded machine), which would stall the buses' replies
-beyond the drivers' timeouts.
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
-import multiprocessing
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -360,58 +354,3 @@ class Twin:
         values["clipped_goals"] = str(self.sim.clipped_goals)
         return values
 
-
-class Camera:
-    """Frames of a scene's camera rendered from given joint positions in a child process.
-
-    `request(qpos, tag)` asks for a frame of that state unless one is being rendered (False
-    then); `poll()` returns `(tag, frame)` (uint8, shape (height, width, 3)) once it is done,
-    else None. The child ends with `close()` or when this process's end closes its pipe.
-    """
-
-    def __init__(self, scene: str, width: int, height: int) -> None:
-        context = multiprocessing.get_context("spawn")  # no fork of this threaded process
-        self._pipe, child = context.Pipe()
-        self._process = context.Process(target=_render_loop, args=(child, scene, width, height),
-                                        name="twin-camera", daemon=True)
-        self._process.start()
-        child.close()
-        self._busy = False
-
-    def request(self, qpos: np.ndarray, tag: Any) -> bool:
-        if self._busy:
-            return False
-        self._pipe.send((qpos, tag))
-        self._busy = True
-        return True
-
-    def poll(self) -> tuple[Any, np.ndarray] | None:
-        if not self._busy or not self._pipe.poll():
-            return None
-        self._busy = False
-        return self._pipe.recv()
-
-    def close(self) -> None:
-        with contextlib.suppress(OSError):
-            self._pipe.send(None)
-        self._process.join(5.0)
-        if self._process.is_alive():
-            self._process.kill()
-        self._pipe.close()
-
-
-def _render_loop(pipe: Any, scene: str, width: int, height: int) -> None:
-    """The camera process: its own copy of the scene, rendered at each state it is sent."""
-    import mujoco
-
-    sim = HandSim(scene)
-    try:
-        while (item := pipe.recv()) is not None:
-            qpos, tag = item
-            sim.data.qpos[:] = qpos
-            mujoco.mj_forward(sim.model, sim.data)
-            pipe.send((tag, sim.render(width, height)))
-    except (EOFError, OSError, KeyboardInterrupt):  # the twin is gone or stopping
-        pass
-    finally:
-        sim.close()

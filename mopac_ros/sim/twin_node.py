@@ -4,7 +4,9 @@ buses, for the `real` profile's own nodes (bringup/config/twin.yaml).
     python -m mopac_ros.sim.twin_node --ros-args -p scene:=gaiting -p link_dir:=/tmp/twin
 
 A physics thread steps `Twin` (mopac_ros.sim.twin) to the wall clock, one timestep at a time;
-a child process renders the camera (`Camera`). The buses serve on ptys, linked as
+a child process renders and publishes the camera (`CameraProcess`): MuJoCo's renderer and a
+frame's publication hold the GIL for tens of ms, which stalled the buses' replies beyond the
+drivers' timeouts. The buses serve on ptys, linked as
 LINK_DIR/hand, LINK_DIR/valve and LINK_DIR/crane (the ports of the hand driver, valve encoder
 and crane); LINK_DIR/ready appears once they serve. Publishes /camera/image_raw and
 /camera/camera_info (as a camera driver), the scene's ground truth on /twin/joint_states (hand
@@ -17,13 +19,19 @@ instruction: on exit it logs every servo's Torque Enable as the drivers left it.
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
 import os
+import signal
 import sys
 import threading
 import time
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
 from pathlib import Path
 
+import mujoco
+import numpy as np
 import rclpy
 import yaml
 from builtin_interfaces.msg import Time
@@ -31,14 +39,19 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from mopac_ros.sim.camera import CameraPublisher
-from mopac_ros.sim.twin import BUSES, Camera, Twin
+from mopac_ros.sim.hand_sim import HandSim
+from mopac_ros.sim.twin import BUSES, Twin
 from ros_support.node import declare_config, diagnostics, run
 from ros_support.params import param
 from ros_support.report import OK, WARN, StatusReport
+
+CAMERA_NICENESS = 10
+"""Niceness of the camera process: below the buses, whose replies are timed."""
 
 
 @dataclass
@@ -68,9 +81,7 @@ class TwinNode(Node):
         if c.camera_rate <= 0 or c.truth_rate <= 0:
             raise ValueError("camera_rate and truth_rate must be positive")
         self.twin = Twin(c.scene, seed=c.seed, overload_time=c.overload_time).start()
-        self.camera = CameraPublisher(self, self.twin.sim, c.image_width, c.image_height,
-                                      c.camera_frame) if c.render else None
-        self.renderer = Camera(c.scene, c.image_width, c.image_height) if c.render else None
+        self.camera = CameraProcess(c) if c.render else None
         self.truth_pub = self.create_publisher(JointState, "/twin/joint_states",
                                                qos_profile_sensor_data)
         self.pose_pub = self.create_publisher(PoseStamped, "/sim/object_pose", 10)
@@ -140,11 +151,8 @@ class TwinNode(Node):
                 next_frame = max(next_frame + 1.0 / c.camera_rate, now)
                 if twin.sim.has_object:
                     self.publish_pose(stamp)
-                if self.renderer is not None:  # skipped while the last frame still renders
-                    self.renderer.request(twin.sim.data.qpos.copy(), stamp)
-            frame = self.renderer.poll() if self.renderer is not None else None
-            if frame is not None:
-                self.camera.publish(frame[1], frame[0])  # stamped with its state's time
+                if self.camera is not None:  # skipped while the last frame still renders
+                    self.camera.request(twin.sim.data.qpos.copy(), stamp)
             ahead = start + (round((twin.sim.time - sim_start) / timestep) + 1) * timestep \
                 - time.monotonic()
             if ahead > 0:
@@ -176,11 +184,72 @@ class TwinNode(Node):
             f"{i} {'on' if on else 'off'}" for i, on in sorted(torque.items())), flush=True)
         self._running = False
         self._thread.join(5.0)
-        if self.renderer is not None:
-            self.renderer.close()
+        if self.camera is not None:
+            self.camera.close()
         self.twin.close()
         for link in self._links:
             link.unlink(missing_ok=True)
+
+
+class CameraProcess:
+    """The camera in a child process: `request(qpos, stamp)` has it render the scene at those
+    joint positions and publish the frame with that stamp, unless it is still busy with the
+    last one (False then). The child ends with `close()` or when its pipe closes."""
+
+    def __init__(self, config: TwinNodeConfig) -> None:
+        context = multiprocessing.get_context("spawn")  # no fork of this threaded process
+        self._pipe, child = context.Pipe()
+        args = (child, config.scene, config.image_width, config.image_height,
+                config.camera_frame)
+        self._process = context.Process(target=_camera_loop, args=args, name="twin-camera",
+                                        daemon=True)
+        self._process.start()
+        child.close()
+        self._busy = False
+
+    def request(self, qpos: np.ndarray, stamp: Time) -> bool:
+        if self._busy and not self._pipe.poll():
+            return False
+        if self._busy:
+            self._pipe.recv()
+        self._pipe.send((qpos, stamp.sec, stamp.nanosec))
+        self._busy = True
+        return True
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self._pipe.send(None)
+        self._process.join(5.0)
+        if self._process.is_alive():
+            self._process.kill()
+        self._pipe.close()
+
+
+def _camera_loop(pipe: Connection, scene: str, width: int, height: int, frame_id: str) -> None:
+    """The camera process: its own copy of the scene and node `twin_camera`, niced and with one
+    software-rendering thread (Mesa's llvmpipe would take every core for each frame), so the
+    twin's buses answer in time. It ignores SIGINT (bringup signals the twin's whole process
+    group): the twin closes it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    os.nice(CAMERA_NICENESS)
+    os.environ.setdefault("LP_NUM_THREADS", "1")
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node("twin_camera")
+    sim = HandSim(scene)
+    camera = CameraPublisher(node, sim, width, height, frame_id)
+    try:
+        while (item := pipe.recv()) is not None:
+            qpos, sec, nanosec = item
+            sim.data.qpos[:] = qpos
+            mujoco.mj_forward(sim.model, sim.data)
+            camera.publish(sim.render(width, height), Time(sec=sec, nanosec=nanosec))
+            pipe.send(True)
+    except (EOFError, OSError):  # the twin is gone
+        pass
+    finally:
+        sim.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
 
 
 def _link(link: Path, target: str) -> Path:

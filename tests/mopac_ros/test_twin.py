@@ -9,8 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from mopac_ros.sim.hand_sim import HandSim
-from mopac_ros.sim.twin import Camera, Twin
+from mopac_ros.sim.twin import Twin
 from mopac_ros.tasks import MOTOR_NAMES, GaitingTask
 from openhand_driver import control_table as ct
 from openhand_driver.bus import DynamixelBus
@@ -20,7 +19,6 @@ from openhand_driver.valve import DEFAULT_VALVE, ValveEncoder
 from reset_crane.sequence import Phase, ResetSequence
 from reset_crane.winch import DynamixelWinch
 from tests.openhand_driver.emulation import LATENCY_MS
-from tests.ros_helpers import wait_until
 
 
 class Clock:
@@ -203,16 +201,3 @@ def test_the_winch_holds_a_hanging_apple_with_torque_off():
     finally:
         twin.close()
 
-
-def test_the_camera_process_renders_the_state_it_is_sent():
-    sim = HandSim("valve", seed=1)
-    camera = Camera("valve", 64, 48)
-    try:
-        assert camera.request(sim.data.qpos.copy(), "t0")
-        assert not camera.request(sim.data.qpos.copy(), "t1")  # one frame at a time
-        tag, frame = wait_until(camera.poll, 120, what="a frame")
-        assert tag == "t0" and frame.shape == (48, 64, 3) and frame.dtype == np.uint8
-        assert np.abs(frame.astype(int) - sim.render(64, 48)).mean() < 1.0
-    finally:
-        camera.close()
-        sim.close()
