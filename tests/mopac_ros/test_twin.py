@@ -201,3 +201,19 @@ def test_the_winch_holds_a_hanging_apple_with_torque_off():
     finally:
         twin.close()
 
+
+
+def test_faults_are_injected_by_name_and_unknown_ones_refused(valve_twin):
+    twin, _, buses = valve_twin
+    assert buses["valve"].ping(1) is None
+    twin.inject({"servo": 1, "vanished": True})
+    assert buses["valve"].ping(1, retry=False) is not None
+    twin.inject({"servo": 12, "hardware_error": ct.HW_OVERHEATING})
+    _, pair = twin.servo(12)
+    assert pair.hardware_error == ct.HW_OVERHEATING
+    twin.inject({"clear": True})
+    assert buses["valve"].ping(1) is None
+    for bad in ({"servo": 1, "vanish": True}, {"servo": 99, "load": 1.0},
+                {"drop_object": True}, {"load": 1.0}):
+        with pytest.raises(ValueError):
+            twin.inject(bad)
