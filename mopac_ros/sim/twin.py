@@ -96,6 +96,7 @@ class CoupledServo:
     hold_force: float = 0.0
     """joint units: the force the gearbox holds with torque off (0: none, it is back-driven)"""
     held_at: float | None = None
+    """joint position where the gearbox holds it (while torque is off)"""
     load: float = 0.0
     """injected external torque at the servo (N·m, servo direction)"""
     at_limit_since: float | None = None
@@ -173,7 +174,6 @@ class Twin:
             self._couple("crane", motor, joint, act, float(m.actuator_forcerange[act, 1]),
                          gear=winch.spool_radius, offset=WINCH_REST,
                          hold_force=GEARBOX_BREAKAWAY / winch.spool_radius)
-        self._hand_names = [c.motor.name for c in self.coupled["hand"]]
         self._drop_until, self._drop_below = -math.inf, 0.0
         self._apple = m.body("apple").id if self.sim.has_object else None
         self._start: float | None = None
