@@ -132,3 +132,31 @@ def test_repeated_ctrl_c_hurries_the_shutdown(bringup):
     assert b.wait_exit() == 0, b.output()
     assert b.output().count("signal received again: hurrying this stage") == 2
     assert b.stops() == ["hand SIGINT", "recorder SIGINT"]
+
+
+def test_a_ready_file_holds_the_next_start_and_the_hardware_role_stops_last(tmp_path,
+                                                                           ros_domain_id):
+    """The first node makes its ready file a second after it starts (over a stale one bringup
+    deletes first); the second starts only then, and shutdown stops the hardware last."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "ready").write_text("stale\n")
+    profile = {"nodes": [
+        {"name": "hw", "command": ["sh", "-c", "sleep 1; echo fresh > ${run_dir}/ready; "
+                                   "exec sleep 600"],
+         "role": "hardware", "ready_file": "${run_dir}/ready"},
+        {"name": "user", "command": ["sh", "-c", "cat ${run_dir}/ready; exec sleep 600"],
+         "role": "controller"}]}
+    config = tmp_path / "ready.yaml"
+    config.write_text(yaml.safe_dump(profile))
+    b = NodeProcess("bringup", ros_domain_id, args=["--config", str(config), "--run-dir",
+                                                    str(run)])
+    try:
+        wait_until(lambda: "[user] " in b.output(), 60, what="the second node's output")
+        out = b.output()
+        assert "[user] fresh" in out and "stale" not in out, out
+        assert out.index("hw is ready") < out.index("started user")
+    finally:
+        assert b.stop(signal.SIGINT, timeout=60) == 0, b.output()
+    out = b.output()
+    assert out.index("stopping controller: user") < out.index("stopping hardware: hw"), out
