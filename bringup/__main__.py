@@ -1,4 +1,5 @@
-"""python -m bringup sim|real|offline [--config FILE] [--set NODE.PARAM=VALUE ...] [--run-dir DIR]
+"""python -m bringup sim|real|twin|offline [--config FILE] [--set NODE.PARAM=VALUE ...]
+                  [--run-dir DIR]
 python -m bringup echo TOPIC [--once] [--count N] [--type pkg/msg/Type]
 python -m bringup list
 python -m bringup enable [--off] [--timeout S]
@@ -49,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
                              "nothing")
     args = parser.parse_args(argv)
     if args.profile is None and args.config is None:
-        parser.error("give a profile (sim, real, offline) or --config FILE")
+        parser.error("give a profile (sim, real, twin, offline) or --config FILE")
     try:
         domain = [] if args.domain is None else [f"ros_domain_id={args.domain}"]
         profile = load_profile(args.config or config_path(args.profile),
