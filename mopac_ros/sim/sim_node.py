@@ -23,10 +23,11 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import CameraInfo, Image, JointState
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import SetBool, Trigger
 
+from mopac_ros.sim.camera import CameraPublisher
 from mopac_ros.sim.hand_model.model import Randomization
 from mopac_ros.sim.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
@@ -106,8 +107,8 @@ class SimNode(SafeNode):
         self.hand_pub = self.create_publisher(JointState, topics.HAND_JOINT_STATES, sensor)
         self.valve_pub = self.create_publisher(JointState, topics.VALVE_JOINT_STATES, sensor)
         self.truth_pub = self.create_publisher(PoseStamped, topics.SIM_OBJECT_POSE, event)
-        self.image_pub = self.create_publisher(Image, topics.CAMERA_IMAGE, sensor)
-        self.info_pub = self.create_publisher(CameraInfo, topics.CAMERA_INFO, sensor)
+        self.camera = CameraPublisher(self, self.sim, c.image_width, c.image_height,
+                                      c.camera_frame)
         self.pose_pub = self.create_publisher(PoseStamped, topics.OBJECT_POSE, event)
         self.visible_pub = self.create_publisher(Bool, topics.OBJECT_VISIBLE, event)
         self.crane_pub = self.create_publisher(String, topics.CRANE_STATE,
@@ -126,7 +127,6 @@ class SimNode(SafeNode):
         self._valve_msg = JointState(name=["valve"])
         self._pose_msg = PoseStamped()
         self._pose_msg.header.frame_id = c.palm_frame
-        self._camera_info = self.camera_info()
         self.torque_state.update(self.sim.enabled)
         self._running = True
         self._thread = threading.Thread(target=self.run_physics, daemon=True)
@@ -280,22 +280,7 @@ class SimNode(SafeNode):
                 self.publish_pose(self.pose_pub, pose, stamp)
             self.visible_pub.publish(Bool(data=visible))
             return
-        c = self.config
-        image = Image(height=c.image_height, width=c.image_width, encoding="rgb8",
-                      is_bigendian=0, step=3 * c.image_width, data=frame.tobytes())
-        image.header.stamp, image.header.frame_id = stamp, c.camera_frame
-        self._camera_info.header = image.header
-        self.image_pub.publish(image)
-        self.info_pub.publish(self._camera_info)
-
-    def camera_info(self) -> CameraInfo:
-        """Calibration of the rendered camera (pinhole, no distortion)."""
-        c = self.config
-        fx, fy, cx, cy = self.sim.camera_intrinsics(c.image_width, c.image_height)
-        return CameraInfo(height=c.image_height, width=c.image_width, distortion_model="plumb_bob",
-                          d=[0.0] * 5, k=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
-                          r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                          p=[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+        self.camera.publish(frame, stamp)
 
     def publish_diagnostics(self) -> None:
         with self.lock:
