@@ -1,4 +1,5 @@
-"""The hand's control logic over a `DynamixelBus`, free of ROS so it is tested directly.
+"""The hand's control logic over a `ServoBus` (the `DynamixelBus`, or the MuJoCo hand's
+`mopac_ros.sim.sim_bus.SimBus`), free of ROS so it is tested directly.
 
 Per cycle (`cycle(now)`): one sync read of the four servos, fault bookkeeping (a set Alert bit
 leads to a read of Hardware Error Status), load protection (a joint whose |current| stays above
@@ -11,9 +12,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from openhand_driver import control_table as ct
-from openhand_driver.bus import DynamixelBus, Health, Reading, ServoSetup
+from openhand_driver.bus import Health, Reading, ServoSetup
 from openhand_driver.faults import Fault, FaultKind
 from openhand_driver.motors import (
     MAX_BUS_WATCHDOG,
@@ -25,6 +27,37 @@ from openhand_driver.motors import (
 )
 from ros_support.params import param
 from ros_support.report import ERROR, OK, WARN, StatusReport
+
+
+class ServoBus(Protocol):
+    """What `HandController` uses of its bus (the meaning of each: `DynamixelBus`)."""
+
+    port_name: str
+
+    @property
+    def missing(self) -> set[int]: ...
+
+    def ping(self, servo_id: int) -> Fault | None: ...
+
+    def configure(self, servo_id: int, setup: ServoSetup) -> list[Fault]: ...
+
+    def read(self, servo_id: int, item: ct.Item) -> tuple[int | None, Fault | None]: ...
+
+    def write(self, servo_id: int, item: ct.Item, value: int) -> Fault | None: ...
+
+    def set_torque(self, servo_id: int, on: bool) -> Fault | None: ...
+
+    def reboot(self, servo_id: int) -> Fault | None: ...
+
+    def rearm_watchdog(self, servo_id: int, units: int) -> Fault | None: ...
+
+    def read_health(self, servo_id: int) -> tuple[Health | None, Fault | None]: ...
+
+    def read_states(self, ids: list[int]) -> dict[int, Reading | Fault]: ...
+
+    def write_goals(self, goals: dict[int, int]) -> bool: ...
+
+    def estop(self) -> None: ...
 
 
 @dataclass
@@ -78,7 +111,7 @@ class HandState:
 class HandController:
     """Four (or any number of) named position-controlled servos on one bus."""
 
-    def __init__(self, bus: DynamixelBus, motors: list[Motor], config: HandConfig | None = None,
+    def __init__(self, bus: ServoBus, motors: list[Motor], config: HandConfig | None = None,
                  log: Callable[[str], None] = print) -> None:
         self.bus = bus
         self.config = config or HandConfig()

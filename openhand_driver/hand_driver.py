@@ -5,15 +5,17 @@ when no servo did), the latched /hand/torque_enabled (on start and on every chan
 /hand/enable, the command watchdog's torque_off) and /diagnostics; takes /hand/command (position
 goals by joint name), /hand/enable (SetBool), /hand/reboot (Trigger) and the latched /estop.
 Releasing the e-stop leaves torque off until /hand/enable. Torque goes off on shutdown, SIGINT
-and SIGTERM.
+and SIGTERM. The sim node serves the same interface through the same `HandNode`.
 
     python -m openhand_driver.hand_driver --ros-args -p port:=emulated
 """
 
 from __future__ import annotations
 
+import threading
 import time
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy, qos_profile_sensor_data
@@ -22,8 +24,8 @@ from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
 from openhand_driver.bus_params import declare_motor, open_bus
-from openhand_driver.hand_controller import HandConfig, HandController
-from openhand_driver.motors import default_hand
+from openhand_driver.hand_controller import HandConfig, HandController, HandState, ServoBus
+from openhand_driver.motors import Motor, default_hand
 from ros_support.node import declare, declare_config, diagnostics, run
 
 COMMAND_QOS = QoSProfile(depth=1, reliability=QoSReliabilityPolicy.RELIABLE)
@@ -48,67 +50,80 @@ class TorqueStatePublisher:
             self._pub.publish(Bool(data=enabled))
 
 
-class HandDriverNode(Node):
-    """Thin ROS shell around `HandController`."""
+class HandNode(Node):
+    """The ROS side of a `HandController`, shared by the hand driver and the sim node: takes
+    /hand/command, /hand/enable, /hand/reboot and the latched /estop, publishes /hand/joint_states
+    (`publish_joint_states`) and the latched /hand/torque_enabled. Declares the `HandConfig`
+    parameters. A subclass calls `start_hand` with its bus, then `cycle` (with `lock` held: the
+    callbacks take it, whatever thread they run on) at its control rate; `now` is the
+    controller's clock (s). `command` and `estop` run with `lock` held, for a subclass to extend.
+    """
 
-    def __init__(self) -> None:
-        super().__init__("hand_driver")
-        motors = [declare_motor(self, m) for m in default_hand()]
-        config = declare_config(self, HandConfig)
-        rate = declare(self, "rate", 100.0, "Hz, bus cycles and joint state messages (>= 50)")
-        if rate < 50.0:
-            raise ValueError(f"rate must be at least 50 Hz, not {rate}")
-        enable_on_start = declare(self, "enable_on_start", True,
-                                  "torque on (holding the present pose) once set up")
-        diagnostics_period = declare(self, "diagnostics_period", 0.5, "s between /diagnostics")
-        self.bus, self.emulator = open_bus(self, [m.servo_id for m in motors])
-        self.hand = HandController(self.bus, motors, config, log=self.get_logger().warning)
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self.hand_config = declare_config(self, HandConfig)
+        self.lock = threading.Lock()
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def start_hand(self, bus: ServoBus, motors: list[Motor], enable: bool) -> None:
+        """Set the servos up, wire the topics and services, and switch torque on if `enable`
+        (last: nothing after it can fail and leave torque on unattended)."""
+        self.hand = HandController(bus, motors, self.hand_config, log=self.get_logger().warning)
         for fault in self.hand.setup():
             self.get_logger().error(f"set-up: {fault}")
-
         self.joint_pub = self.create_publisher(JointState, "/hand/joint_states",
                                                qos_profile_sensor_data)
-        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.torque_state = TorqueStatePublisher(self)
         self.create_subscription(JointState, "/hand/command", self.on_command, COMMAND_QOS)
         self.create_subscription(Bool, "/estop", self.on_estop, ESTOP_QOS)
         self.create_service(SetBool, "/hand/enable", self.on_enable)
         self.create_service(Trigger, "/hand/reboot", self.on_reboot)
-        self.create_timer(1.0 / rate, self.on_cycle)
-        self.create_timer(diagnostics_period, self.on_diagnostics)
-        if enable_on_start:  # last: nothing after it can fail and leave torque on unattended
-            self.get_logger().info(self.hand.enable(True, time.monotonic())[1])
+        if enable:
+            self.get_logger().info(self.hand.enable(True, self.now())[1])
         self.torque_state.update(self.hand.enabled)
-        self.get_logger().info(f"hand driver on {self.bus.port_name} at {rate:.0f} Hz")
 
-    def on_cycle(self) -> None:
-        state = self.hand.cycle(time.monotonic())
-        self.torque_state.update(self.hand.enabled)  # the command watchdog may switch it off
-        if not state.names:  # no servo answered: silence, so consumers see the states stop
-            return
-        msg = JointState()
-        msg.header.stamp = self.get_clock().now().to_msg()
-        msg.name, msg.position = state.names, state.position
-        msg.velocity, msg.effort = state.velocity, state.effort
-        self.joint_pub.publish(msg)
+    def cycle(self) -> HandState:
+        """One controller cycle (with `lock` held); the watchdog may switch torque off."""
+        state = self.hand.cycle(self.now())
+        self.torque_state.update(self.hand.enabled)
+        return state
+
+    def publish_joint_states(self, state: HandState, stamp: Time) -> None:
+        """The joints that answered; nothing when none did, so consumers see the states stop."""
+        if state.names:
+            msg = JointState(name=state.names, position=state.position, velocity=state.velocity,
+                             effort=state.effort)
+            msg.header.stamp = stamp
+            self.joint_pub.publish(msg)
+
+    def command(self, names: list[str], positions: list[float]) -> tuple[bool, str]:
+        return self.hand.command(names, positions, self.now())
+
+    def estop(self, active: bool) -> None:
+        self.hand.estop(active)
 
     def on_command(self, msg: JointState) -> None:
-        accepted, note = self.hand.command(list(msg.name), list(msg.position), time.monotonic())
+        with self.lock:
+            accepted, note = self.command(list(msg.name), list(msg.position))
         if not accepted:
             self.get_logger().error(note)
         elif note:
             self.get_logger().warning(note, throttle_duration_sec=1.0)
 
     def on_estop(self, msg: Bool) -> None:
-        self.hand.estop(msg.data)
-        self.torque_state.update(self.hand.enabled)
+        with self.lock:
+            self.estop(msg.data)
+            self.torque_state.update(self.hand.enabled)
         self.get_logger().warning("e-stop: torque off" if msg.data else
                                   "e-stop released: torque stays off until /hand/enable")
 
     def on_enable(self, request: SetBool.Request, response: SetBool.Response
                   ) -> SetBool.Response:
-        response.success, response.message = self.hand.enable(request.data, time.monotonic())
-        self.torque_state.update(self.hand.enabled)  # published before the reply
+        with self.lock:
+            response.success, response.message = self.hand.enable(request.data, self.now())
+            self.torque_state.update(self.hand.enabled)  # published before the reply
         note = f"enable {request.data}: {response.message}"
         if response.success:
             self.get_logger().info(note)
@@ -118,12 +133,40 @@ class HandDriverNode(Node):
 
     def on_reboot(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
-        response.success, response.message = self.hand.reboot(time.monotonic())
+        with self.lock:
+            response.success, response.message = self.hand.reboot(self.now())
         self.get_logger().info(f"reboot: {response.message}")
         return response
 
+
+class HandDriverNode(HandNode):
+    """The hand driver: `HandNode` over a Dynamixel bus, cycled by a timer."""
+
+    def __init__(self) -> None:
+        super().__init__("hand_driver")
+        motors = [declare_motor(self, m) for m in default_hand()]
+        rate = declare(self, "rate", 100.0, "Hz, bus cycles and joint state messages (>= 50)")
+        if rate < 50.0:
+            raise ValueError(f"rate must be at least 50 Hz, not {rate}")
+        enable_on_start = declare(self, "enable_on_start", True,
+                                  "torque on (holding the present pose) once set up")
+        diagnostics_period = declare(self, "diagnostics_period", 0.5, "s between /diagnostics")
+        self.bus, self.emulator = open_bus(self, [m.servo_id for m in motors])
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(1.0 / rate, self.on_cycle)
+        self.create_timer(diagnostics_period, self.on_diagnostics)
+        self.start_hand(self.bus, motors, enable_on_start)
+        self.get_logger().info(f"hand driver on {self.bus.port_name} at {rate:.0f} Hz")
+
+    def on_cycle(self) -> None:
+        with self.lock:
+            state = self.cycle()
+        self.publish_joint_states(state, self.get_clock().now().to_msg())
+
     def on_diagnostics(self) -> None:
-        self.diag_pub.publish(diagnostics(self, self.hand.report()))
+        with self.lock:
+            reports = self.hand.report()
+        self.diag_pub.publish(diagnostics(self, reports))
 
     def make_safe(self) -> None:
         """Torque off every servo (unicast, then broadcast), close the port."""

@@ -1,13 +1,15 @@
 """The simulated Model Q hand, valve, apple and reset crane (MuJoCo, no ROS).
 
 `HandSim` is the hardware stand-in: servo goals in, sensor readings out (the same quantities the
-hand driver, valve encoder and tracker give on the robot), camera frames, torque on/off and the
-tether-crane reset sequence (`CraneReset`).
+hand driver, valve encoder and tracker give on the robot), camera frames and torque on/off.
+`SimCrane` resets the gaiting scene's apple with the reset crane's own `ResetSequence` over the
+sim's tether (`SimWinch`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -15,6 +17,8 @@ import numpy as np
 from mopac_ros.sim.hand_model.model import ModelRandomizer, Randomization, load_model
 from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS, SensorReading
 from openhand_driver.motors import clip_goals
+from reset_crane.sequence import CraneConfig, Phase, ResetSequence
+from reset_crane.winch import WinchState
 
 SERVO_JOINTS = {"twist": "twist", "pair": "pair_spool", "finger": "finger_spool",
                 "thumb": "thumb_spool"}
@@ -32,8 +36,19 @@ MAX_TAG_DISTANCE = 0.6
 """Farthest tag (m) the camera counts as seen."""
 MAX_TAG_TILT = math.radians(70.0)
 """Largest angle between the tag's normal and the line of sight that counts as seen."""
-CRANE_UPDATE_STEPS = 5
-"""Timesteps between updates of a running crane sequence."""
+CRANE_PERIOD = 0.04
+"""Sim time (s) between steps of a running crane sequence in `SimCrane.advance`."""
+WINCH_AMPS_PER_NEWTON = 2.3 / 15.0
+"""The winch's force as a current: an XM430 whose stall current (2.3 A) pulls its force range."""
+SIM_CRANE = CraneConfig(
+    palm_wound=0.49, palm_window=0.01, lift_speed=0.08, lift_timeout=12.0, hold_time=1.5,
+    start_wound=0.05, lower_speed=0.15, lower_timeout=5.0, release_speed=0.05,
+    release_timeout=3.0, slack_current=0.1, tolerance=0.005)
+"""The reset of the gaiting scene: the rope reeled in 0.49 m draws the apple up to 18 mm below the
+palm (the winch sags 4 mm under its weight); lowered, the rope is slack once the apple sits in the
+grasp."""
+GRASP_TOLERANCE = 0.03
+"""Largest drop (m) of the apple below where the rope held it that still counts as grasped."""
 
 
 class HandSim:
@@ -71,7 +86,6 @@ class HandSim:
         self._object_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "apple")
         self.has_object = self._object_body >= 0
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
-        self.crane: CraneReset | None = CraneReset(self) if self.has_object else None
         self._start_state = self._start_grasp_state() if self.has_object else None
         self.reset()
 
@@ -87,18 +101,8 @@ class HandSim:
         return self._timestep
 
     def step(self, duration: float) -> None:
-        """Advance the physics by `duration` s (rounded to whole timesteps, at least one).
-
-        While a crane reset runs, the sequence is updated every CRANE_UPDATE_STEPS timesteps.
-        """
-        remaining = max(1, round(duration / self.timestep))
-        while remaining > 0:
-            n = min(remaining, CRANE_UPDATE_STEPS) if self.crane and self.crane.busy \
-                else remaining
-            mujoco.mj_step(self.model, self.data, nstep=n)
-            remaining -= n
-            if self.crane:
-                self.crane.update()
+        """Advance the physics by `duration` s (rounded to whole timesteps, at least one)."""
+        mujoco.mj_step(self.model, self.data, nstep=max(1, round(duration / self.timestep)))
 
     # --- servos ------------------------------------------------------------------------------
     def command(self, names: list[str], positions: list[float]) -> np.ndarray:
@@ -203,7 +207,6 @@ class HandSim:
         self.enabled = True
         if self.has_object:
             mujoco.mj_setState(self.model, self.data, self._start_state, STATE_SPEC)
-            self.crane.state = "idle"
         else:
             self._open_hand()
             if self.has_valve:
@@ -221,11 +224,13 @@ class HandSim:
         """Integration state of the gaiting start (nominal model): the crane puts the apple, lying
         below the open hand, into the start grasp once; every reset then restores this state."""
         self._open_hand()
-        self.crane.start()
-        while self.crane.busy:
-            self.step(0.1)
-        if self.crane.state != "idle":
-            raise RuntimeError(f"no start grasp: the crane ended in {self.crane.state}")
+        crane = SimCrane(self)
+        crane.start()
+        while crane.running:
+            crane.advance(CRANE_PERIOD)
+        done, message = crane.result
+        if not done:
+            raise RuntimeError(f"no start grasp: {message}")
         state = np.empty(mujoco.mj_stateSize(self.model, STATE_SPEC))
         mujoco.mj_getState(self.model, self.data, state, STATE_SPEC)
         return state
@@ -265,82 +270,102 @@ class HandSim:
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
-class CraneReset:
-    """The tether-crane reset as a state machine advanced by `update` after every sim step.
 
-    idle -> lifting (hand open, winch reels the apple up into the palm) -> holding (hand closes
-    to the start grasp) -> lowering (winch pays the rope out slack) -> idle when the apple sits in
-    the grasp, else fault. While busy the crane drives the hand's goals itself.
+
+class SimWinch:
+    """`Winch` over the gaiting scene's tether: the winch slide joint (m of rope wound in from the
+    slack rest at 0) and its position actuator, whose force is the current (WINCH_AMPS_PER_NEWTON).
     """
 
-    top = 0.49
-    """Winch travel (m) that draws the apple up into the palm (its top 18 mm below the hole)."""
-    lift_speed = 0.08
-    """Rope speed (m/s) while lifting."""
-    lower_speed = 0.15
-    """Rope speed (m/s) while lowering."""
-    hold_time = 1.5
-    """Time (s) the rope holds the apple while the fingers close."""
-    settle_time = 0.8
-    """Time (s) after lowering before the grasp is checked."""
-    lift_timeout = 12.0
-    """Longest lift (s) before the reset is a fault."""
-    grasp_tolerance = 0.03
-    """Largest distance (m) of the apple below the palm-held position that counts as grasped."""
-
-    def __init__(self, sim: HandSim):
+    def __init__(self, sim: HandSim) -> None:
         self.sim = sim
-        self.state = "idle"
-        self._winch = sim.model.actuator("winch").id
-        self._phase_start = 0.0
-        self._held_z = 0.0
+        self._actuator = sim.model.actuator("winch").id
+        self._qpos = sim.model.joint("winch").qposadr[0]
+
+    def _torque(self, on: bool) -> None:
+        bit = 1 << WINCH_ACTUATOR_GROUP
+        opt = self.sim.model.opt
+        opt.disableactuator = opt.disableactuator & ~bit if on else opt.disableactuator | bit
+
+    def engage(self) -> str:
+        """Torque on, holding the present position."""
+        self.hold()
+        self._torque(True)
+        return ""
+
+    def read(self) -> WinchState:
+        d = self.sim.data
+        return WinchState(float(d.qpos[self._qpos]),
+                          abs(float(d.actuator_force[self._actuator])) * WINCH_AMPS_PER_NEWTON)
+
+    def command(self, wound: float) -> str:
+        """Goal: `wound` m of rope wound in; '' or why it was refused."""
+        if not math.isfinite(wound):
+            return f"refused winch goal {wound}"
+        self.sim.data.ctrl[self._actuator] = wound
+        return ""
+
+    def hold(self) -> None:
+        self.sim.data.ctrl[self._actuator] = self.sim.data.qpos[self._qpos]
+
+    def release(self) -> None:
+        """Torque off: the rope runs free."""
+        self._torque(False)
+
+
+class SimCrane:
+    """The gaiting scene's reset: the crane node's `ResetSequence` over `SimWinch` (idle ->
+    lifting -> holding -> lowering -> releasing -> idle, any phase -> fault), and the hand opened
+    while lifting and closed to START_GRASP_GOALS from holding on, by `set_hand_goals` (goals in
+    MOTOR_NAMES order, rad; `HandSim.set_goals` unless given) at every `step` of a running reset.
+    Call `step` after every sim step while `running`, or `advance` the sim with it.
+    """
+
+    def __init__(self, sim: HandSim, set_hand_goals: Callable[[np.ndarray], object] | None = None,
+                 log: Callable[[str], None] = lambda _: None) -> None:
+        self.sim = sim
+        self.sequence = ResetSequence(SimWinch(sim), SIM_CRANE, log)
+        self.set_hand_goals = set_hand_goals or sim.set_goals
+        self._held_z = math.nan
 
     @property
-    def busy(self) -> bool:
-        return self.state in ("lifting", "holding", "lowering")
+    def phase(self) -> Phase:
+        return self.sequence.phase
 
-    def start(self) -> None:
-        """Begin a reset (from any state but a busy one): winch and servos torque on."""
-        if self.busy:
+    @property
+    def running(self) -> bool:
+        return self.sequence.running
+
+    @property
+    def result(self) -> tuple[bool, str]:
+        """(success, message) of the last reset: the sequence's, failed if the apple ended more
+        than GRASP_TOLERANCE below where the rope held it."""
+        done, message = self.sequence.result
+        if done and self._held_z - self.sim.object_pose()[0][2] > GRASP_TOLERANCE:
+            return False, "reset failed: the apple is not in the grasp"
+        return done, message
+
+    def start(self) -> tuple[bool, str]:
+        """Begin a reset (refused while one runs); the winch's torque goes on."""
+        return self.sequence.start(self.sim.time)
+
+    def abort(self, reason: str) -> None:
+        """Stop now (e-stop): winch torque off; a running reset ends in fault."""
+        self.sequence.abort(reason, self.sim.time)
+
+    def step(self) -> None:
+        """Advance a running reset to the sim's time and command the hand for its phase."""
+        if not self.running:
             return
-        self.sim.model.opt.disableactuator &= ~(1 << WINCH_ACTUATOR_GROUP)
-        self.sim.enable(True)
-        self._enter("lifting")
+        lifting = self.phase is Phase.LIFTING
+        self.sequence.step(self.sim.time)
+        if lifting and self.phase is Phase.HOLDING:
+            self._held_z = float(self.sim.object_pose()[0][2])
+        if self.running:
+            self.set_hand_goals(OPEN_GOALS if self.phase is Phase.LIFTING else START_GRASP_GOALS)
 
-    def abort(self) -> None:
-        """Stop now (an e-stop): winch torque off, the sequence ends in fault if it was busy."""
-        self.sim.model.opt.disableactuator |= 1 << WINCH_ACTUATOR_GROUP
-        if self.busy:
-            self._enter("fault")
-
-    def _enter(self, state: str) -> None:
-        self.state = state
-        self._phase_start = self.sim.time
-
-    def update(self) -> None:
-        """Advance the sequence to the sim's present time."""
-        if not self.busy:
-            return
-        sim, d = self.sim, self.sim.data
-        elapsed = sim.time - self._phase_start
-        winch = d.ctrl[self._winch]
-        if self.state == "lifting":
-            sim.set_goals(OPEN_GOALS)
-            d.ctrl[self._winch] = min(self.top, self.lift_speed * elapsed)
-            position, _ = sim.object_pose()
-            if winch >= self.top and np.linalg.norm(position[:2]) < 0.01 and \
-                    abs(d.qvel[sim.model.joint("winch").dofadr[0]]) < 1e-3:
-                self._held_z = position[2]
-                sim.set_goals(START_GRASP_GOALS)
-                self._enter("holding")
-            elif elapsed > self.lift_timeout:
-                self._enter("fault")
-        elif self.state == "holding":
-            if elapsed >= self.hold_time:
-                self._enter("lowering")
-        elif self.state == "lowering":
-            d.ctrl[self._winch] = max(0.0, self.top - self.lower_speed * elapsed)
-            if winch <= 0.0 and elapsed >= self.top / self.lower_speed + self.settle_time:
-                position, _ = sim.object_pose()
-                grasped = self._held_z - position[2] < self.grasp_tolerance
-                self._enter("idle" if grasped else "fault")
+    def advance(self, duration: float) -> None:
+        """Step the sim by `duration` s, CRANE_PERIOD at a time, and the reset after each."""
+        for _ in range(max(1, round(duration / CRANE_PERIOD))):
+            self.sim.step(CRANE_PERIOD)
+            self.step()

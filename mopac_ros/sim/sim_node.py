@@ -5,9 +5,10 @@
 A physics thread advances `HandSim` in ticks of 1 / joint_state_rate s of sim time, publishes
 /clock, /hand/joint_states, /valve/joint_states, /sim/object_pose and the camera (or, in fast
 mode, /object/pose and /object/visible from ground truth), and paces itself to
-`real_time_factor` (0 = as fast as it goes). Like the hand driver it publishes the latched
-/hand/torque_enabled on start and on every change; releasing /estop leaves torque off until
-/hand/enable. Topic contract: docs/simulation.md.
+`real_time_factor` (0 = as fast as it goes). The servos are the hand driver's: a
+`HandController` over `SimBus`, with the driver's topics and services (`HandNode`; its clock is
+sim time), and /crane/reset runs the reset crane's `ResetSequence` over the sim's tether
+(`SimCrane`). Topic contract: docs/simulation.md.
 """
 
 from __future__ import annotations
@@ -19,22 +20,23 @@ from dataclasses import dataclass
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, String
-from std_srvs.srv import SetBool, Trigger
+from std_srvs.srv import Trigger
 
 from mopac_ros.sim.hand_model.model import Randomization
-from mopac_ros.sim.hand_sim import HandSim
+from mopac_ros.sim.hand_sim import HandSim, SimCrane
+from mopac_ros.sim.sim_bus import SIM_MOTORS, SimBus
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
-from openhand_driver.hand_driver import TorqueStatePublisher
-from ros_support.node import declare_config, run
+from openhand_driver.hand_driver import HandNode
+from ros_support.node import declare_config, diagnostics, run
 from ros_support.params import param
+from ros_support.report import OK, WARN, StatusReport
 
 
 @dataclass
@@ -66,7 +68,7 @@ def ros_time(t: float) -> Time:
     return Time(sec=sec, nanosec=min(999_999_999, round((t - sec) * 1e9)))
 
 
-class SimNode(Node):
+class SimNode(HandNode):
     """The sim as a node; physics runs in its own thread, ROS callbacks in the executor."""
 
     def __init__(self):
@@ -79,19 +81,14 @@ class SimNode(Node):
                                       valve_friction=c.randomize_valve_friction,
                                       mass=c.randomize_mass, sensor_noise=c.sensor_noise)
         self.sim = HandSim(c.scene, randomization, seed=c.seed)
-        self.lock = threading.Lock()
-        self.estop = False
-        self.rejected_commands = 0
+        self.crane = SimCrane(self.sim, self._crane_hand_goals, self.get_logger().info) \
+            if self.sim.has_object else None
         self.ignored_commands = 0
         self.measured_rtf = 0.0
         self.crane_done = threading.Event()
         self.crane_done.set()
 
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
-        self.hand_pub = self.create_publisher(JointState, "/hand/joint_states",
-                                              qos_profile_sensor_data)
         self.valve_pub = self.create_publisher(JointState, "/valve/joint_states",
                                                qos_profile_sensor_data)
         self.truth_pub = self.create_publisher(PoseStamped, "/sim/object_pose", 10)
@@ -101,86 +98,69 @@ class SimNode(Node):
         self.pose_pub = self.create_publisher(PoseStamped, "/object/pose", 10)
         self.visible_pub = self.create_publisher(Bool, "/object/visible", 10)
         # every transition kept for late or slow subscribers, as the crane node does
-        self.crane_pub = self.create_publisher(String, "/crane/state",
-                                               QoSProfile(depth=10, reliability=latched.reliability,
-                                                          durability=latched.durability))
+        self.crane_pub = self.create_publisher(String, "/crane/state", QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.torque_state = TorqueStatePublisher(self)
-        self.create_subscription(JointState, "/hand/command", self.on_command,
-                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(Bool, "/estop", self.on_estop, latched)
-        self.create_service(SetBool, "/hand/enable", self.on_enable)
         self.create_service(Trigger, "/crane/reset", self.on_crane_reset,
                             callback_group=ReentrantCallbackGroup())
         self.create_timer(1.0, self.publish_diagnostics)
         self._crane_state = ""
-        self._hand_msg = JointState(name=list(MOTOR_NAMES))
         self._valve_msg = JointState(name=["valve"])
         self._pose_msg = PoseStamped()
         self._pose_msg.header.frame_id = c.palm_frame
         self._camera_info = self.camera_info()
-        self.torque_state.update(self.sim.enabled)
+        self.start_hand(SimBus(self.sim), SIM_MOTORS, enable=True)
         self._running = True
         self._thread = threading.Thread(target=self.run_physics, daemon=True)
         self._thread.start()
 
+    def now(self) -> float:
+        """The controller's clock: sim time (s)."""
+        return self.sim.time
+
+    def _crane_hand_goals(self, goals: np.ndarray) -> None:
+        self.hand.command(list(MOTOR_NAMES), goals.tolist(), self.now())
+
     # --- callbacks ---------------------------------------------------------------------------
-    def on_command(self, msg: JointState) -> None:
-        """Position goals by name; malformed messages are logged and dropped, and while a crane
-        reset drives the hand, commands are counted and ignored."""
-        with self.lock:
-            if self.sim.crane and self.sim.crane.busy:
-                self.ignored_commands += 1
-                return
-            try:
-                self.sim.command(list(msg.name), list(msg.position))
-            except ValueError as error:
-                self.rejected_commands += 1
-                self.get_logger().warning(f"dropped /hand/command: {error}")
+    def command(self, names: list[str], positions: list[float]) -> tuple[bool, str]:
+        """/hand/command, except while a crane reset drives the hand: then counted and ignored."""
+        if self.crane and self.crane.running:
+            self.ignored_commands += 1
+            return True, ""
+        return super().command(names, positions)
 
-    def on_estop(self, msg: Bool) -> None:
-        with self.lock:
-            self.estop = bool(msg.data)
-            if self.estop:
-                self.sim.enable(False)
-                if self.sim.crane:
-                    self.sim.crane.abort()
-            self.torque_state.update(self.sim.enabled)
-        self.get_logger().warning("e-stop: torque off" if msg.data else
-                                  "e-stop released: torque stays off until /hand/enable")
-
-    def on_enable(self, request: SetBool.Request, response: SetBool.Response):
-        with self.lock:
-            if request.data and self.estop:
-                response.success, response.message = False, "e-stop is latched"
-                return response
-            self.sim.enable(request.data)
-            self.torque_state.update(self.sim.enabled)
-        response.success, response.message = True, "torque on" if request.data else "torque off"
-        return response
+    def estop(self, active: bool) -> None:
+        super().estop(active)
+        if active and self.crane:
+            self.crane.abort("e-stop")
 
     def on_crane_reset(self, request: Trigger.Request, response: Trigger.Response):
         """Run the crane sequence in the physics thread and wait for its end."""
         with self.lock:
-            if self.sim.crane is None:
+            if self.crane is None:
                 response.success, response.message = False, f"no crane in scene {self.sim.scene}"
                 return response
-            if self.estop:
+            if self.hand.estopped:
                 response.success, response.message = False, "e-stop is latched"
                 return response
-            if not self.sim.enabled:  # the crane would switch the servos on: the operator's call
+            if not self.hand.enabled:  # the crane would move the hand: the operator's call
                 response.success, response.message = False, "hand torque is off (/hand/enable)"
                 return response
+            started, message = self.crane.start()
+            if not started:
+                response.success, response.message = False, message
+                return response
             self.crane_done.clear()
-            self.sim.crane.start()
         if not self.crane_done.wait(self.config.crane_timeout):
             response.success, response.message = False, "crane reset timed out"
             return response
         if not self._running:
             response.success, response.message = False, "the sim is shutting down"
             return response
-        state = self.sim.crane.state
-        response.success, response.message = state == "idle", f"crane {state}"
+        with self.lock:
+            done, message = self.crane.result
+            response.success, response.message = done, f"crane {self.crane.phase.value}: {message}"
         return response
 
     # --- physics thread ----------------------------------------------------------------------
@@ -212,10 +192,14 @@ class SimNode(Node):
                 # whole timesteps to the next tick, so the mean rate is exact for any timestep
                 self.sim.step(max(sim_start + ticks * tick - self.sim.time, 0.0))
                 now = self.sim.time
-                reading = self.sim.read()
-                crane_state = self.sim.crane.state if self.sim.crane else ""
-                if not (self.sim.crane and self.sim.crane.busy):
-                    self.crane_done.set()
+                crane_state = ""
+                if self.crane:
+                    self.crane.step()
+                    crane_state = self.crane.phase.value
+                    if not self.crane.running:
+                        self.crane_done.set()
+                hand = self.cycle()
+                reading = self.sim.read() if self.sim.has_valve else None
                 frame_due = now >= next_frame
                 if frame_due:  # on the camera's own schedule: rounding to ticks averages out
                     next_frame = max(next_frame + camera_period, now)
@@ -226,7 +210,9 @@ class SimNode(Node):
                         visible = self.sim.tag_visible(c.image_width, c.image_height)
             stamp = ros_time(now)
             self.clock_pub.publish(Clock(clock=stamp))
-            self.publish_joint_states(reading, stamp)
+            self.publish_joint_states(hand, stamp)
+            if reading is not None:
+                self.publish_valve(reading, stamp)
             if crane_state != self._crane_state:
                 self._crane_state = crane_state
                 self.crane_pub.publish(String(data=crane_state))
@@ -239,19 +225,12 @@ class SimNode(Node):
                 if ahead > 0:
                     time.sleep(ahead)
 
-    def publish_joint_states(self, reading: SensorReading, stamp: Time) -> None:
-        hand = self._hand_msg
-        hand.header.stamp = stamp
-        hand.position = reading.motor_position.tolist()
-        hand.velocity = reading.motor_velocity.tolist()
-        hand.effort = reading.motor_effort.tolist()
-        self.hand_pub.publish(hand)
-        if self.sim.has_valve:
-            valve = self._valve_msg
-            valve.header.stamp = stamp
-            valve.position = [reading.valve_angle]
-            valve.velocity = [reading.valve_velocity]
-            self.valve_pub.publish(valve)
+    def publish_valve(self, reading: SensorReading, stamp: Time) -> None:
+        valve = self._valve_msg
+        valve.header.stamp = stamp
+        valve.position = [reading.valve_angle]
+        valve.velocity = [reading.valve_velocity]
+        self.valve_pub.publish(valve)
 
     def publish_pose(self, publisher, pose: tuple[np.ndarray, np.ndarray], stamp: Time) -> None:
         position, quaternion = pose
@@ -290,20 +269,17 @@ class SimNode(Node):
                           p=[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
 
     def publish_diagnostics(self) -> None:
+        """The sim's own status, then the hand controller's (`sim/hand`, `sim/hand/<joint>`)."""
         with self.lock:
             values = {"scene": self.sim.scene, "sim_time": f"{self.sim.time:.3f}",
                       "real_time_factor": f"{self.measured_rtf:.2f}",
-                      "torque": "on" if self.sim.enabled else "off", "estop": str(self.estop),
-                      "clipped_goals": str(self.sim.clipped_goals),
-                      "rejected_commands": str(self.rejected_commands),
+                      "torque": "on" if self.hand.enabled else "off",
+                      "estop": str(self.hand.estopped),
                       "ignored_commands": str(self.ignored_commands)}
-        level = DiagnosticStatus.WARN if self.estop else DiagnosticStatus.OK
-        status = DiagnosticStatus(level=level,
-                                  name="sim", hardware_id="mujoco", message="running",
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(array)
+            level = WARN if self.hand.estopped else OK
+            reports = [StatusReport("sim", level, "running", "mujoco", values),
+                       *self.hand.report("sim/hand")]
+        self.diag_pub.publish(diagnostics(self, reports))
 
     def make_safe(self) -> None:
         """On exit: stop the physics thread, answer a waiting /crane/reset (so its executor
@@ -312,7 +288,7 @@ class SimNode(Node):
         self._thread.join(5.0)
         self.crane_done.set()
         with self.lock:
-            self.sim.enable(False)
+            self.hand.enable(False, self.now())
 
 
 def main(args: list[str] | None = None) -> None:

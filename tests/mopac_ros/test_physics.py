@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mopac_ros.sim.hand_sim import HandSim
+from mopac_ros.sim.hand_sim import HandSim, SimCrane
 from mopac_ros.tasks import SIM_MOTOR_LIMITS, GaitingTask
+from reset_crane.sequence import Phase
 
 
 def hand_in_free_air() -> HandSim:
@@ -103,14 +104,16 @@ def test_crane_lifts_a_dropped_apple_back_into_the_grasp():
     sim.set_goals(np.zeros(4))
     sim.step(2.0)
     assert sim.object_pose()[0][2] < -0.3  # on the floor, tether slack
-    sim.crane.start()
+    crane = SimCrane(sim)
+    assert crane.start()[0]
     states = []
-    while sim.crane.busy:
-        sim.step(0.1)
-        states.append(sim.crane.state)
+    while crane.running:
+        crane.advance(0.1)
+        states.append(crane.phase.value)
         assert len(states) < 300, "crane sequence did not end in 30 s"
-    assert sim.crane.state == "idle"
-    assert states.index("lifting") < states.index("holding") < states.index("lowering")
+    assert crane.phase is Phase.IDLE and crane.result[0], crane.result
+    assert states.index("lifting") < states.index("holding") < states.index("lowering") \
+        < states.index("releasing")
     sim.step(2.0)
     assert np.linalg.norm(sim.object_pose()[0] - start) < 0.01
 
@@ -119,19 +122,20 @@ def test_aborted_crane_reset_ends_in_fault_with_the_winch_slack():
     sim = HandSim("gaiting")
     sim.set_goals(np.zeros(4))
     sim.step(2.0)
-    sim.crane.start()
-    sim.step(3.0)
-    assert sim.crane.state == "lifting"
+    crane = SimCrane(sim)
+    crane.start()
+    crane.advance(3.0)
+    assert crane.phase is Phase.LIFTING
     lifted = sim.object_pose()[0][2]
     assert lifted > -0.4  # on its way up
-    sim.crane.abort()
-    sim.step(2.0)
-    assert sim.crane.state == "fault" and not sim.crane.busy
+    crane.abort("e-stop")
+    crane.advance(2.0)
+    assert crane.phase is Phase.FAULT and not crane.running
     assert sim.object_pose()[0][2] < lifted - 0.05  # the rope no longer holds it
-    sim.crane.start()  # a new reset recovers
-    while sim.crane.busy:
-        sim.step(0.5)
-    assert sim.crane.state == "idle"
+    assert crane.start()[0]  # a new reset recovers
+    while crane.running:
+        crane.advance(0.5)
+    assert crane.phase is Phase.IDLE and crane.result[0], crane.result
 
 
 def test_torque_off_servos_exert_nothing_and_ignore_goals():
