@@ -31,7 +31,7 @@ EPISODE_STEPS = 10
 LEARNER_OVERRIDES = ("[random_steps=20, epoch_length=20, model_train_freq=20, updates_per_step=1,"
                      " rollout_start_states=100, model.max_epochs=3, mpr.num_samples=10]")
 GRAPH_TIMEOUT = 600  # s; ~65 s on the 2-core development machine beside other jobs
-CRANE_CYCLE = ["lifting", "holding", "lowering", "idle"]
+CRANE_CYCLE = ["lifting", "holding", "lowering", "releasing", "idle"]
 
 
 def test_the_gaiting_profile_loads_with_the_tracker_params_file_and_the_dds_profile(tmp_path):
@@ -80,7 +80,7 @@ def test_episodes_run_after_crane_resets_on_the_tracked_pose(gaiting_run):
     log = read_run(run)
     # the crane ran its whole sequence before each of the 3 planned episodes and succeeded
     crane = [m.data for m in log["/crane/state"]]
-    cycles = sum(crane[i:i + 4] == CRANE_CYCLE for i in range(len(crane)))
+    cycles = sum(crane[i:i + len(CRANE_CYCLE)] == CRANE_CYCLE for i in range(len(crane)))
     assert cycles >= 3 and "fault" not in crane, crane
     episodes = {int(v["episode"]): v for v in
                 ({kv.key: kv.value for kv in m.values} for m in log["/mopac/episode"])}
