@@ -53,15 +53,16 @@ class TorqueStatePublisher:
 class HandNode(Node):
     """The ROS side of a `HandController`, shared by the hand driver and the sim node: takes
     /hand/command, /hand/enable, /hand/reboot and the latched /estop, publishes /hand/joint_states
-    (`publish_joint_states`) and the latched /hand/torque_enabled. Declares the `HandConfig`
-    parameters. A subclass calls `start_hand` with its bus, then `cycle` (with `lock` held: the
-    callbacks take it, whatever thread they run on) at its control rate; `now` is the
-    controller's clock (s). `command` and `estop` run with `lock` held, for a subclass to extend.
+    (`publish_joint_states`) and the latched /hand/torque_enabled. Declares the parameters of
+    `config` (`HandConfig` or a subclass with other defaults). A subclass calls `start_hand`
+    with its bus, then `cycle` (with `lock` held: the callbacks take it, whatever thread they run
+    on) at its control rate; `now` is the controller's clock (s). `command` and `estop` run with
+    `lock` held, for a subclass to extend.
     """
 
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, config: type[HandConfig] = HandConfig) -> None:
         super().__init__(name)
-        self.hand_config = declare_config(self, HandConfig)
+        self.hand_config = declare_config(self, config)
         self.lock = threading.Lock()
 
     def now(self) -> float:

@@ -13,24 +13,40 @@ modelled.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from mopac_ros.sim.hand_sim import HandSim
 from mopac_ros.tasks import MOTOR_NAMES, SIM_MOTOR_LIMITS
 from openhand_driver import control_table as ct
 from openhand_driver.bus import Health, Reading, ServoSetup
 from openhand_driver.faults import Fault, FaultKind
+from openhand_driver.hand_controller import HandConfig
 from openhand_driver.motors import (
     AMP_PER_CURRENT_UNIT,
     DEFAULT_IDS,
+    MAX_CURRENT_LIMIT,
     RAD_S_PER_VELOCITY_UNIT,
     TORQUE_CONSTANT,
     Motor,
 )
+from ros_support.params import param
 
 ZERO_COUNTS = 2048
 """Counts at joint angle 0 (mid-range of the encoder)."""
 SIM_MOTORS = [Motor(n, DEFAULT_IDS[n], 1, ZERO_COUNTS, *SIM_MOTOR_LIMITS[n]) for n in MOTOR_NAMES]
 """The simulated hand's motor table: the real hand's IDs, the sim's limits (rad)."""
 NM_PER_CURRENT_UNIT = AMP_PER_CURRENT_UNIT * TORQUE_CONSTANT
+
+
+@dataclass
+class SimHandConfig(HandConfig):
+    """The hand driver's `HandConfig`, but the load protection is off unless asked for: the sim's
+    servos have no current limit and squeeze up to their stall torque (4.1 N·m, 2.3 A), as the
+    sim's tasks (and what was learnt in them) always had them do."""
+
+    overload_current: float = param(MAX_CURRENT_LIMIT, "A; |current| above this counts as "
+                                    "overload (default: the largest, off)",
+                                    low=0.0, high=MAX_CURRENT_LIMIT)
 
 
 class SimBus:

@@ -31,7 +31,7 @@ from std_srvs.srv import Trigger
 
 from mopac_ros.sim.hand_model.model import Randomization
 from mopac_ros.sim.hand_sim import HandSim, SimCrane
-from mopac_ros.sim.sim_bus import SIM_MOTORS, SimBus
+from mopac_ros.sim.sim_bus import SIM_MOTORS, SimBus, SimHandConfig
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
 from openhand_driver.hand_driver import HandNode
 from ros_support.node import declare_config, diagnostics, run
@@ -72,7 +72,7 @@ class SimNode(HandNode):
     """The sim as a node; physics runs in its own thread, ROS callbacks in the executor."""
 
     def __init__(self):
-        super().__init__("sim")
+        super().__init__("sim", SimHandConfig)
         self.config = declare_config(self, SimNodeConfig)
         c = self.config
         if c.joint_state_rate <= 0 or c.camera_rate <= 0 or c.real_time_factor < 0:
