@@ -5,9 +5,10 @@
 A physics thread advances `HandSim` in ticks of 1 / joint_state_rate s of sim time, publishes
 /clock, /hand/joint_states, /valve/joint_states, /sim/object_pose and the camera (or, in fast
 mode, /object/pose and /object/visible from ground truth), and paces itself to
-`real_time_factor` (0 = as fast as it goes). Like the hand driver it publishes the latched
-/hand/torque_enabled on start and on every change; releasing /estop leaves torque off until
-/hand/enable. Topic contract: docs/simulation.md.
+`real_time_factor` (0 = as fast as it goes). The servos are the hand driver's: a
+`HandController` over `SimBus`, with the driver's topics and services (`HandNode`; its clock is
+sim time), and /crane/reset runs the reset crane's `ResetSequence` over the sim's tether
+(`SimCrane`). Topic contract: docs/simulation.md.
 """
 
 from __future__ import annotations
@@ -19,21 +20,23 @@ from dataclasses import dataclass
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
-from std_srvs.srv import SetBool, Trigger
+from std_srvs.srv import Trigger
 
 from mopac_ros.sim.camera import CameraPublisher
 from mopac_ros.sim.hand_model.model import Randomization
-from mopac_ros.sim.hand_sim import HandSim
+from mopac_ros.sim.hand_sim import HandSim, SimCrane
+from mopac_ros.sim.sim_bus import SIM_MOTORS, SimBus, SimHandConfig
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
-from openhand_driver.hand_driver import TorqueStatePublisher
+from openhand_driver.hand_driver import HandNode
 from ros_support import topics
-from ros_support.node import SafeNode, declare_config, run
+from ros_support.node import declare_config, diagnostics, run
+from ros_support.report import OK, WARN, StatusReport
 
 
 @dataclass
@@ -81,11 +84,11 @@ def ros_time(t: float) -> Time:
     return Time(sec=sec, nanosec=min(999_999_999, round((t - sec) * 1e9)))
 
 
-class SimNode(SafeNode):
+class SimNode(HandNode):
     """The sim as a node; physics runs in its own thread, ROS callbacks in the executor."""
 
     def __init__(self):
-        super().__init__("sim")
+        super().__init__("sim", SimHandConfig)
         self.config = declare_config(self, SimNodeConfig)
         c = self.config
         if c.joint_state_rate <= 0 or c.camera_rate <= 0 or c.real_time_factor < 0:
@@ -94,9 +97,8 @@ class SimNode(SafeNode):
                                       valve_friction=c.randomize_valve_friction,
                                       mass=c.randomize_mass, sensor_noise=c.sensor_noise)
         self.sim = HandSim(c.scene, randomization, seed=c.seed)
-        self.lock = threading.Lock()
-        self.estop = False
-        self.rejected_commands = 0
+        self.crane = SimCrane(self.sim, self._crane_hand_goals, self.get_logger().info) \
+            if self.sim.has_object else None
         self.ignored_commands = 0
         self.measured_rtf = 0.0
         self.crane_done = threading.Event()
@@ -104,7 +106,6 @@ class SimNode(SafeNode):
 
         event, sensor = topics.EVENT_QOS, topics.SENSOR_QOS
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, event)
-        self.hand_pub = self.create_publisher(JointState, topics.HAND_JOINT_STATES, sensor)
         self.valve_pub = self.create_publisher(JointState, topics.VALVE_JOINT_STATES, sensor)
         self.truth_pub = self.create_publisher(PoseStamped, topics.SIM_OBJECT_POSE, event)
         self.camera = CameraPublisher(self, self.sim, c.image_width, c.image_height,
@@ -114,81 +115,64 @@ class SimNode(SafeNode):
         self.crane_pub = self.create_publisher(String, topics.CRANE_STATE,
                                                topics.LATCHED_HISTORY_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, event)
-        self.torque_state = TorqueStatePublisher(self)
-        self.create_subscription(JointState, topics.HAND_COMMAND, self.on_command,
-                                 topics.COMMAND_QOS)
-        self.create_subscription(Bool, topics.ESTOP, self.on_estop, topics.LATCHED_QOS)
-        self.create_service(SetBool, topics.HAND_ENABLE, self.on_enable)
         self.create_service(Trigger, topics.CRANE_RESET, self.on_crane_reset,
                             callback_group=ReentrantCallbackGroup())
         self.create_timer(1.0, self.publish_diagnostics)
         self._crane_state = ""
-        self._hand_msg = JointState(name=list(MOTOR_NAMES))
         self._valve_msg = JointState(name=["valve"])
         self._pose_msg = PoseStamped()
         self._pose_msg.header.frame_id = c.palm_frame
-        self.torque_state.update(self.sim.enabled)
+        self.start_hand(SimBus(self.sim), SIM_MOTORS, enable=True)
         self._running = True
         self._thread = threading.Thread(target=self.run_physics, daemon=True)
         self._thread.start()
 
+    def now(self) -> float:
+        """The controller's clock: sim time (s)."""
+        return self.sim.time
+
+    def _crane_hand_goals(self, goals: np.ndarray) -> None:
+        self.hand.command(list(MOTOR_NAMES), goals.tolist(), self.now())
+
     # --- callbacks ---------------------------------------------------------------------------
-    def on_command(self, msg: JointState) -> None:
-        """Position goals by name; malformed messages are logged and dropped, and while a crane
-        reset drives the hand, commands are counted and ignored."""
-        with self.lock:
-            if self.sim.crane and self.sim.crane.busy:
-                self.ignored_commands += 1
-                return
-            try:
-                self.sim.command(list(msg.name), list(msg.position))
-            except ValueError as error:
-                self.rejected_commands += 1
-                self.get_logger().warning(f"dropped /hand/command: {error}")
+    def command(self, names: list[str], positions: list[float]) -> tuple[bool, str]:
+        """/hand/command, except while a crane reset drives the hand: then counted and ignored."""
+        if self.crane and self.crane.running:
+            self.ignored_commands += 1
+            return True, ""
+        return super().command(names, positions)
 
-    def on_estop(self, msg: Bool) -> None:
-        with self.lock:
-            self.estop = bool(msg.data)
-            if self.estop:
-                self.sim.enable(False)
-                if self.sim.crane:
-                    self.sim.crane.abort()
-            self.torque_state.update(self.sim.enabled)
-        self.get_logger().warning("e-stop: torque off" if msg.data else
-                                  "e-stop released: torque stays off until /hand/enable")
-
-    def on_enable(self, request: SetBool.Request, response: SetBool.Response):
-        with self.lock:
-            if request.data and self.estop:
-                response.success, response.message = False, "e-stop is latched"
-                return response
-            self.sim.enable(request.data)
-            self.torque_state.update(self.sim.enabled)
-        response.success, response.message = True, "torque on" if request.data else "torque off"
-        return response
+    def estop(self, active: bool) -> None:
+        super().estop(active)
+        if active and self.crane:
+            self.crane.abort("e-stop")
 
     def on_crane_reset(self, request: Trigger.Request, response: Trigger.Response):
         """Run the crane sequence in the physics thread and wait for its end."""
         with self.lock:
-            if self.sim.crane is None:
+            if self.crane is None:
                 response.success, response.message = False, f"no crane in scene {self.sim.scene}"
                 return response
-            if self.estop:
+            if self.hand.estopped:
                 response.success, response.message = False, "e-stop is latched"
                 return response
-            if not self.sim.enabled:  # the crane would switch the servos on: the operator's call
+            if not self.hand.enabled:  # the crane would move the hand: the operator's call
                 response.success, response.message = False, "hand torque is off (/hand/enable)"
                 return response
+            started, message = self.crane.start()
+            if not started:
+                response.success, response.message = False, message
+                return response
             self.crane_done.clear()
-            self.sim.crane.start()
         if not self.crane_done.wait(self.config.crane_timeout):
             response.success, response.message = False, "crane reset timed out"
             return response
         if not self._running:
             response.success, response.message = False, "the sim is shutting down"
             return response
-        state = self.sim.crane.state
-        response.success, response.message = state == "idle", f"crane {state}"
+        with self.lock:
+            done, message = self.crane.result
+            response.success, response.message = done, f"crane {self.crane.phase.value}: {message}"
         return response
 
     # --- physics thread ----------------------------------------------------------------------
@@ -220,10 +204,14 @@ class SimNode(SafeNode):
                 # whole timesteps to the next tick, so the mean rate is exact for any timestep
                 self.sim.step(max(sim_start + ticks * tick - self.sim.time, 0.0))
                 now = self.sim.time
-                reading = self.sim.read()
-                crane_state = self.sim.crane.state if self.sim.crane else ""
-                if not (self.sim.crane and self.sim.crane.busy):
-                    self.crane_done.set()
+                crane_state = ""
+                if self.crane:
+                    self.crane.step()
+                    crane_state = self.crane.phase.value
+                    if not self.crane.running:
+                        self.crane_done.set()
+                hand = self.cycle()
+                reading = self.sim.read() if self.sim.has_valve else None
                 frame_due = now >= next_frame
                 if frame_due:  # on the camera's own schedule: rounding to ticks averages out
                     next_frame = max(next_frame + camera_period, now)
@@ -234,7 +222,9 @@ class SimNode(SafeNode):
                         visible = self.sim.tag_visible(c.image_width, c.image_height)
             stamp = ros_time(now)
             self.clock_pub.publish(Clock(clock=stamp))
-            self.publish_joint_states(reading, stamp)
+            self.publish_joint_states(hand, stamp)
+            if reading is not None:
+                self.publish_valve(reading, stamp)
             if crane_state != self._crane_state:
                 self._crane_state = crane_state
                 self.crane_pub.publish(String(data=crane_state))
@@ -247,19 +237,12 @@ class SimNode(SafeNode):
                 if ahead > 0:
                     time.sleep(ahead)
 
-    def publish_joint_states(self, reading: SensorReading, stamp: Time) -> None:
-        hand = self._hand_msg
-        hand.header.stamp = stamp
-        hand.position = reading.motor_position.tolist()
-        hand.velocity = reading.motor_velocity.tolist()
-        hand.effort = reading.motor_effort.tolist()
-        self.hand_pub.publish(hand)
-        if self.sim.has_valve:
-            valve = self._valve_msg
-            valve.header.stamp = stamp
-            valve.position = [reading.valve_angle]
-            valve.velocity = [reading.valve_velocity]
-            self.valve_pub.publish(valve)
+    def publish_valve(self, reading: SensorReading, stamp: Time) -> None:
+        valve = self._valve_msg
+        valve.header.stamp = stamp
+        valve.position = [reading.valve_angle]
+        valve.velocity = [reading.valve_velocity]
+        self.valve_pub.publish(valve)
 
     def publish_pose(self, publisher, pose: tuple[np.ndarray, np.ndarray], stamp: Time) -> None:
         position, quaternion = pose
@@ -283,20 +266,17 @@ class SimNode(SafeNode):
         self.camera.publish(frame, stamp)
 
     def publish_diagnostics(self) -> None:
+        """The sim's own status, then the hand controller's (`sim/hand`, `sim/hand/<joint>`)."""
         with self.lock:
             values = {"scene": self.sim.scene, "sim_time": f"{self.sim.time:.3f}",
                       "real_time_factor": f"{self.measured_rtf:.2f}",
-                      "torque": "on" if self.sim.enabled else "off", "estop": str(self.estop),
-                      "clipped_goals": str(self.sim.clipped_goals),
-                      "rejected_commands": str(self.rejected_commands),
+                      "torque": "on" if self.hand.enabled else "off",
+                      "estop": str(self.hand.estopped),
                       "ignored_commands": str(self.ignored_commands)}
-        level = DiagnosticStatus.WARN if self.estop else DiagnosticStatus.OK
-        status = DiagnosticStatus(level=level,
-                                  name="sim", hardware_id="mujoco", message="running",
-                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(array)
+            level = WARN if self.hand.estopped else OK
+            reports = [StatusReport("sim", level, "running", "mujoco", values),
+                       *self.hand.report("sim/hand")]
+        self.diag_pub.publish(diagnostics(self, reports))
 
     def make_safe(self) -> None:
         """On exit: stop the physics thread, answer a waiting /crane/reset (so its executor
@@ -305,7 +285,7 @@ class SimNode(SafeNode):
         self._thread.join(5.0)
         self.crane_done.set()
         with self.lock:
-            self.sim.enable(False)
+            self.hand.enable(False, self.now())
 
 
 def main(args: list[str] | None = None) -> None:
