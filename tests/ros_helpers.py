@@ -30,6 +30,19 @@ def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
     return env
 
 
+def run_profile(config: Path, run: Path, sets: list[str], domain_id: int,
+                timeout: float) -> subprocess.CompletedProcess:
+    """`python -m bringup --config CONFIG --run-dir RUN --set ...` to its end; asserts it exited
+    0 (with the tail of its output) and returns the finished process."""
+    cmd = [sys.executable, "-m", "bringup", "--config", str(config), "--run-dir", str(run)]
+    for item in sets:
+        cmd += ["--set", item]
+    result = subprocess.run(cmd, env=ros_env(domain_id), capture_output=True, text=True,
+                            timeout=timeout, check=False)
+    assert result.returncode == 0, result.stdout[-8000:] + result.stderr[-3000:]
+    return result
+
+
 def wait_until(cond: Callable[[], Any], timeout: float = 30.0, interval: float = 0.05,
                what: str = "condition") -> Any:
     """Poll `cond` until it returns something truthy; raise TimeoutError after `timeout` s."""

@@ -10,8 +10,6 @@ The graph runs once per module; the tests read what it left in the run folder.
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +22,7 @@ from bringup.profiles import CONFIG_DIR, load_profile
 from mopac_ros import segments
 from mopac_ros.tasks import GaitingTask
 from tests.conftest import fresh_domain_id
-from tests.ros_helpers import NodeProcess, RosProbe, ros_env, wait_until
+from tests.ros_helpers import NodeProcess, RosProbe, run_profile, wait_until
 
 PROFILE = CONFIG_DIR / "sim_gaiting.yaml"
 EPISODE_STEPS = 10
@@ -52,13 +50,7 @@ def gaiting_run(tmp_path_factory) -> tuple[Path, str]:
     run = tmp_path_factory.mktemp("gaiting") / "run"
     sets = ["learner.epochs=1", f"env.episode_steps={EPISODE_STEPS}", "env.episodes_per_epoch=2",
             "env.eval_episodes=1", "learner.plot=false", f"learner.overrides={LEARNER_OVERRIDES}"]
-    cmd = [sys.executable, "-m", "bringup", "--config", str(PROFILE), "--run-dir", str(run)]
-    for item in sets:
-        cmd += ["--set", item]
-    result = subprocess.run(cmd, env=ros_env(fresh_domain_id()), capture_output=True, text=True,
-                            timeout=GRAPH_TIMEOUT, check=False)
-    assert result.returncode == 0, result.stdout[-6000:] + result.stderr[-3000:]
-    return run, result.stdout
+    return run, run_profile(PROFILE, run, sets, fresh_domain_id(), GRAPH_TIMEOUT).stdout
 
 
 def read_run(run: Path) -> dict[str, list]:

@@ -32,7 +32,7 @@ from mopac_ros import segments
 from mopac_ros.tasks import MOTOR_NAMES, GaitingTask
 from tests.conftest import fresh_domain_id
 from tests.integration.test_gaiting_graph import LEARNER_OVERRIDES
-from tests.ros_helpers import RosProbe, ros_env, wait_until
+from tests.ros_helpers import RosProbe, ros_env, run_profile, wait_until
 
 PROFILE = CONFIG_DIR / "twin.yaml"
 GRAPH_TIMEOUT = 900  # s for a whole bringup run on a loaded 2-core machine
@@ -47,13 +47,7 @@ WINCH_ID = 20
 
 
 def bringup(run: Path, sets: list[str], config: Path = PROFILE) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "bringup", "--config", str(config), "--run-dir", str(run)]
-    for item in sets:
-        cmd += ["--set", item]
-    result = subprocess.run(cmd, env=ros_env(fresh_domain_id()), capture_output=True, text=True,
-                            timeout=GRAPH_TIMEOUT, check=False)
-    assert result.returncode == 0, result.stdout[-8000:] + result.stderr[-3000:]
-    return result
+    return run_profile(config, run, sets, fresh_domain_id(), GRAPH_TIMEOUT)
 
 
 def read_run(run: Path, topics: tuple[str, ...]) -> dict[str, list]:
