@@ -1,6 +1,7 @@
-"""One trained valve policy under the two episode protocols: the Gymnasium env's (every episode
-reset: hand open, a random valve angle) and the ROS graph's (no reset: the hand 1 s at its home
-pose between episodes, the valve where the last episode left it, as on the robot).
+"""One trained valve policy under the two episode protocols: every episode restarted (a seeded
+`reset(seed=...)`: hand open, a random valve angle; the Gymnasium env's protocol before
+2026-12-17) and the ROS graph's (a plain `reset()`: the hand HOME_TIME s at its home pose, the
+valve where the last episode left it, as on the robot; the Gymnasium env's protocol since).
 
 Run: .venv/bin/python bench/episode_protocols.py RUN_DIR [--episodes 20]
 """
@@ -19,7 +20,6 @@ from mopac_core.envs import make_env
 from mopac_core.termination import termination_fn
 
 ENV = "OpenHandValve-v0"
-HOME_TIME = 1.0  # s at the home pose between episodes (the env node's home_time)
 
 
 def episode(env, agent, obs: np.ndarray, deterministic: bool) -> float:
@@ -42,21 +42,18 @@ def main() -> None:
     agent = make_agent(env.observation_space.shape[0], env.action_space.shape[0],
                        from_dict(bundle["config"]["agent"]), termination_fn(ENV))
     agent.parts().load_state_dict(bundle["state"]["agent"])
-    base = env.unwrapped
     for deterministic in (True, False):
-        gym = []
+        restarted = []
         for i in range(args.episodes):
             obs, _ = env.reset(seed=1000 + i)
-            gym.append(episode(env, agent, obs, deterministic))
+            restarted.append(episode(env, agent, obs, deterministic))
         graph = []
         env.reset(seed=2000)
         for _ in range(args.episodes):
-            base.sim.set_goals(np.zeros(4))
-            base.sim.step(HOME_TIME)
-            obs = base.task.reset(base.sim.read()).astype(np.float32)
+            obs, _ = env.reset()
             graph.append(episode(env, agent, obs, deterministic))
         kind = "deterministic" if deterministic else "stochastic"
-        print(f"{args.run} {kind}: gym protocol {np.mean(gym):.2f} +- {np.std(gym):.2f}, "
+        print(f"{args.run} {kind}: restarted {np.mean(restarted):.2f} +- {np.std(restarted):.2f}, "
               f"graph protocol {np.mean(graph):.2f} +- {np.std(graph):.2f} "
               f"({args.episodes} episodes each)", flush=True)
 

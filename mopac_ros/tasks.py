@@ -48,6 +48,10 @@ EPISODES_PER_EPOCH = 5
 """Training episodes per epoch (the paper's robot protocol: training after each epoch)."""
 EPOCH_STEPS = EPISODE_STEPS * EPISODES_PER_EPOCH
 """Env steps per epoch (250), the learner's `epoch_length` on the hand tasks."""
+HOME_POSE = (0.0, 0.0, 0.0, 0.0)
+"""Goals (rad, MOTOR_NAMES order) held between episodes: the hand open, the power pair centred."""
+HOME_TIME = 1.0
+"""Time (s) at HOME_POSE before an episode."""
 
 MOTOR_SPEED_SCALE = 5.0
 """Servo speed that maps to 1 in observations (rad/s); the XM430 runs ~4.8 rad/s unloaded."""

@@ -45,18 +45,21 @@ class Task:
 # of the simulated hand (returns are rad of object rotation per 50-step episode).
 TASKS: dict[str, Task] = {
     "valve": Task("OpenHandValve-v0", 4.0,
-                  "scripted gait 7.1-7.7 rad; random actions -2.7..2.7 rad (40 episodes of "
-                  "`bench random`: max 2.57): 4.0 is well above any random episode and about "
-                  "half of the scripted gait"),
+                  "scripted twist gait 5.2-11.5 rad over 5 seeds; random actions: max 1.98 rad "
+                  "over 40 episodes (`random`): 4.0 is twice the best random episode and below "
+                  "every scripted one"),
     "knob": Task("OpenHandKnob-v0", 1.5,
-                 "scripted gait ~3.1 rad; random actions: max |return| 0.49 rad over 40 "
-                 "episodes (`bench random`): 1.5 is three times the best random episode and "
-                 "about half of the scripted gait"),
+                 "scripted twist gait 2.66 rad; random actions: max |return| 0.37 rad over 40 "
+                 "episodes (`random`): 1.5 is four times the best random episode and about "
+                 "half of the scripted gait"),
     "gaiting": Task("OpenHandGaiting-v0", 2.0,
-                    "no scripted gait; random actions: mean 0.05, std 0.58, max 1.38 rad over "
-                    "100 episodes (`bench random --seed 1000`): 2.0 rad is above every random "
-                    "episode and ~3.4 std of one"),
+                    "scripted finger gait 5.8 rad; random actions: mean 0.05, std 0.47, max "
+                    "1.18 rad over 100 episodes (`random --seed 1000`): 2.0 rad is above every "
+                    "random episode and ~4 std of one"),
 }
+"""Measured on the sim with the servos' back-EMF (2026-12-17); on the faster sim before it the
+thresholds were the same (valve scripted 7.1-7.7, random max 2.57; knob 3.1 / 0.49; gaiting
+random max 1.38)."""
 
 _T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
         2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086)

@@ -17,6 +17,8 @@ from mopac_ros.tasks import (
     CONTROL_DT,
     EPISODE_STEPS,
     EPISODES_PER_EPOCH,
+    HOME_POSE,
+    HOME_TIME,
     MOTOR_NAMES,
     SensorReading,
 )
@@ -48,9 +50,9 @@ class EnvConfig:
     """lower goal limits (rad) in joint order twist, pair, finger, thumb; empty = the sim's"""
     motor_upper: list[float] = field(default_factory=list)
     """upper goal limits (rad) in the same order; empty = the sim's limits"""
-    home_pose: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0])
+    home_pose: list[float] = field(default_factory=lambda: list(HOME_POSE))
     """goals (rad) held between episodes"""
-    home_time: float = 1.0
+    home_time: float = HOME_TIME
     """time (s) at the home pose before an episode"""
     sensor_timeout: float = 0.5
     """joint states older than this (s) end the episode"""

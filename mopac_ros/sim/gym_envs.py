@@ -20,6 +20,8 @@ from mopac_ros.tasks import (
     CONTROL_DT,
     EPISODE_STEPS,
     EPOCH_STEPS,
+    HOME_POSE,
+    HOME_TIME,
     ActionMap,
     SensorReading,
     make_task,
@@ -29,9 +31,14 @@ from mopac_ros.tasks import (
 class OpenHandEnv(gym.Env):
     """The simulated hand with one task; `info` carries the reward terms and the raw angle.
 
-    A gaiting episode terminates on a drop; every episode is truncated after EPISODE_STEPS
-    (by the TimeLimit wrapper `gym.make` adds). The env's `np_random` drives everything random
-    (start valve angle, domain randomisation, sensor noise), so a seed fixes an episode.
+    Episodes begin as on the robot, where nothing resets the valve: `reset()` holds the hand
+    HOME_TIME s at HOME_POSE (the env node's `home_time`, `home_pose`) and leaves the valve or knob
+    where the last episode left it; in `gaiting` the apple goes back into the start grasp, as the
+    crane puts it before every episode of the graph. `reset(seed=...)` (and the first reset)
+    restarts the scene: open hand, a random valve angle. A gaiting episode terminates on a drop;
+    every episode is truncated after EPISODE_STEPS (by the TimeLimit wrapper `gym.make` adds).
+    The env's `np_random` drives everything random (start valve angle, domain randomisation,
+    sensor noise), so a seed fixes the episodes that follow it.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"],
@@ -53,6 +60,7 @@ class OpenHandEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
         n = self.task.observation_size
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)
+        self._restarted = False
 
     def _info(self, reading: SensorReading, terms: dict[str, float] | None = None,
               reason: str = "") -> dict[str, Any]:
@@ -68,7 +76,13 @@ class OpenHandEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.sim.rng = self.np_random
-        self.sim.reset()
+        if seed is not None or not self._restarted or self.sim.has_object:
+            self.sim.reset()
+            self._restarted = True
+        else:  # the robot's protocol: model parameters redrawn, the hand home, the valve kept
+            self.sim.randomizer.apply(self.np_random)
+            self.sim.set_goals(np.array(HOME_POSE))
+            self.sim.step(HOME_TIME)
         reading = self.sim.read()
         return self.task.reset(reading).astype(np.float32), self._info(reading)
 

@@ -146,6 +146,15 @@ class HandSim:
         self.model.opt.disableactuator = disableactuator
         self.enabled = not disableactuator & (1 << HAND_ACTUATOR_GROUP)
 
+    def motor_torque(self) -> np.ndarray:
+        """Each servo's motor torque (N·m, MOTOR_NAMES order), what its current measures: the
+        actuator's torque less the back-EMF (the servo joint's damping x its speed); 0 with
+        torque off."""
+        if not self.enabled:
+            return np.zeros(len(MOTOR_NAMES))
+        d, dof = self.data, self._servo_dof
+        return d.actuator_force[self._servo_act] - self.model.dof_damping[dof] * d.qvel[dof]
+
     # --- sensors -----------------------------------------------------------------------------
     def object_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Ground-truth object position (m) and quaternion (w, x, y, z) in the palm frame."""
@@ -180,7 +189,7 @@ class HandSim:
         d = self.data
         position = d.qpos[self._servo_qpos].copy()
         velocity = d.qvel[self._servo_dof].copy()
-        effort = d.actuator_force[self._servo_act].copy()
+        effort = self.motor_torque()
         valve = (float(d.qpos[self._valve_qpos]), float(d.qvel[self._valve_dof])) \
             if self.has_valve else (0.0, 0.0)
         reading = SensorReading(self.time, position, velocity, effort, *valve)

@@ -262,11 +262,14 @@ class Twin:
     def _pull(self, coupled: list[CoupledServo], now: float) -> None:
         """Present position, velocity and current of each servo from the scene."""
         d = self.sim.data
+        hand = dict(zip(MOTOR_NAMES, self.sim.motor_torque(), strict=True))
         for c in coupled:
             if c.actuator is None:
                 force = d.qfrc_applied[c.dof] - c.motor.direction * c.load / c.gear
-            else:  # the motor's force (none with torque off, whatever the gearbox holds)
-                force = d.actuator_force[c.actuator] if c.servo.torque_on else 0.0
+            elif not c.servo.torque_on:  # no motor force, whatever the gearbox holds
+                force = 0.0
+            else:  # a hand servo's motor torque (less its back-EMF), or the winch's force
+                force = hand.get(c.motor.name, d.actuator_force[c.actuator])
             c.set_present(float(d.qpos[c.qpos]), float(d.qvel[c.dof]), float(force), now,
                           self.overload_time)
 

@@ -46,7 +46,7 @@ def test_gaiting_model_rollouts_end_where_the_object_drops():
     rng = np.random.default_rng(0)
     drops = below = 0
     earned = lost = 0.0
-    for episode in range(30):
+    for episode in range(45):  # 45 random episodes: ~20 drops, 3 of them below the grasp
         env.reset(seed=episode)
         observations, rewards, reason = [], [], ""
         for _ in range(50):

@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 import mopac_ros.sim.gym_envs  # noqa: F401  (registers the env ids)
 from mopac_ros.sim.hand_model.model import Randomization
-from mopac_ros.tasks import ActionMap, twist_angle
+from mopac_ros.tasks import HOME_POSE, ActionMap, twist_angle
 
 ENV_IDS = ["OpenHandValve-v0", "OpenHandKnob-v0", "OpenHandGaiting-v0"]
 
@@ -37,6 +37,26 @@ def test_valve_episodes_truncate_at_50_and_rewards_are_valve_angle_changes(env_i
         angle = info["valve_angle"]
         assert not terminated
         assert truncated == (step == 50)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ["OpenHandValve-v0", "OpenHandKnob-v0"])
+def test_episodes_begin_as_on_the_robot_the_valve_kept_and_the_hand_home(env_id):
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    gait = scripted_gait_actions()
+    for k in range(50):
+        *_, info = env.step(gait[k % 4])
+    end = info["valve_angle"]
+    _, info = env.reset()  # no seed: the env node's protocol, HOME_TIME s at HOME_POSE
+    # not reset: only the fingers letting go on their way home move the valve
+    assert info["valve_angle"] == pytest.approx(end, abs=0.3)
+    sim = env.unwrapped.sim
+    assert np.array_equal(sim.goals(), HOME_POSE)
+    assert np.allclose(sim.read().motor_position, HOME_POSE, atol=0.05)
+    _, info = env.reset(seed=0)  # a seed restarts the scene: the seeded start angle again
+    _, again = env.reset(seed=0)
+    assert info["valve_angle"] == again["valve_angle"] != pytest.approx(end, abs=0.3)
     env.close()
 
 

@@ -138,6 +138,31 @@ def test_aborted_crane_reset_ends_in_fault_with_the_winch_slack():
     assert crane.phase is Phase.IDLE and crane.result[0], crane.result
 
 
+@pytest.mark.parametrize("motor", range(4))
+def test_servos_run_no_faster_than_the_xm430_and_draw_little_current_at_full_speed(motor):
+    """Full-range goal step in free air: the XM430 at 12 V runs 46 rpm (4.82 rad/s) unloaded;
+    at full drive (the actuator at its 4.1 N·m stall torque) its current, the motor torque, falls
+    towards 0 at that speed."""
+    sim = hand_in_free_air()
+    name = list(SIM_MOTOR_LIMITS)[motor]
+    low, high = SIM_MOTOR_LIMITS[name]
+    goals = np.zeros(4)
+    goals[motor] = low
+    sim.set_goals(goals)
+    sim.step(1.0)
+    goals[motor] = high
+    sim.set_goals(goals)
+    start, peak, effort_at_peak, drive = sim.time, 0.0, None, None
+    while sim.time - start < 0.6:
+        sim.step(sim.timestep)
+        reading = sim.read()
+        if reading.motor_velocity[motor] > peak:
+            peak, effort_at_peak = reading.motor_velocity[motor], reading.motor_effort[motor]
+            drive = sim.data.actuator_force[sim.model.actuator(name).id]
+    assert 4.3 < peak <= 4.85
+    assert drive == pytest.approx(4.1) and abs(effort_at_peak) < 0.5
+
+
 def test_torque_off_servos_exert_nothing_and_ignore_goals():
     sim = hand_in_free_air()
     sim.set_goals([0.3, 1.0, 1.0, 1.0])

@@ -14,7 +14,7 @@ from mopac_ros.sim.sim_bus import SIM_MOTORS, SimBus
 from openhand_driver import control_table as ct
 from openhand_driver.faults import FaultKind
 from openhand_driver.hand_controller import HandConfig, HandController
-from openhand_driver.motors import JOINT_NAMES, Motor, default_hand
+from openhand_driver.motors import AMP_PER_CURRENT_UNIT, JOINT_NAMES, Motor, default_hand
 from tests.ros_helpers import wait_until
 
 ID = {m.name: m.servo_id for m in default_hand()}
@@ -181,8 +181,17 @@ def test_overload_retargets_the_goal_to_the_present_position(servos):
               what="a load re-target")
     run_until(hand, servos, lambda: abs(servos.goal("finger") - servos.present("finger"))
               <= servos.tolerance, what="the goal at the obstacle")
-    run_until(hand, servos, lambda: abs(hand.joints["finger"].reading.current) < 20,
+    # no longer pushing: the current falls well below the threshold (a P-controlled sim servo
+    # keeps a little against the finger's springs), stays below it, nothing is re-targeted again
+    overload = 0.5 / AMP_PER_CURRENT_UNIT
+    run_until(hand, servos, lambda: abs(hand.joints["finger"].reading.current) < 0.3 * overload,
               what="the current to drop")
+    retargets = hand.joints["finger"].retargets
+    for _ in range(100):
+        servos.advance()
+        hand.cycle(servos.now())
+        assert abs(hand.joints["finger"].reading.current) < 0.5 * overload
+    assert hand.joints["finger"].retargets == retargets
 
 
 @pytest.mark.parametrize("action", ["hold", "torque_off"])

@@ -26,8 +26,10 @@
       <default class="flex">
         <joint type="hinge" axis="0 1 0" stiffness="0.06" damping="0.004" armature="0.0002"/>
       </default>
+      <!-- a servo joint's damping is its motor's back-EMF, stall torque / no-load speed
+           (4.1 N·m / 4.82 rad/s): at full drive the XM430 runs no faster than 46 rpm -->
       <default class="spool">
-        <joint type="hinge" axis="0 0 1" damping="0.6" armature="0.01"/>
+        <joint type="hinge" axis="0 0 1" damping="0.85" armature="0.01"/>
         <geom type="cylinder" size="0.008 0.005" mass="0.005" contype="0" conaffinity="0"
               rgba="0.1 0.1 0.1 1"/>
       </default>
@@ -49,7 +51,7 @@
       <body name="thumb_spool" pos="0.02 0.03 0.043"><joint name="thumb_spool" class="spool"/><geom class="spool"/></body>
 
       <body name="turntable" pos="0 0 0.008">
-        <joint name="twist" type="hinge" axis="0 0 1" range="-0.8 0.8" damping="0.4" armature="0.01"/>
+        <joint name="twist" type="hinge" axis="0 0 1" range="-0.8 0.8" damping="0.85" armature="0.01"/>
         <geom name="turntable" type="cylinder" size="0.05 0.002" mass="0.05" rgba="0.3 0.3 0.32 1"/>
         <body name="pair_a_base" pos="0.04 0 -0.008">
           <geom class="mount"/>
