@@ -25,7 +25,6 @@ killed (`mopac_ros.recorder.reindex`).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import sys
 import time
@@ -111,8 +110,7 @@ def train_offline(runs: Sequence[str | Path], cfg: LearnerConfig, epochs: int = 
     if first is None:
         raise McapLogError(f"no usable {TRANSITION} messages in {list(map(str, runs))}")
     if resume:
-        learner = Learner.resume(cfg.run_dir, quiet=True)
-        _require_asked_settings(learner, cfg, asked)
+        learner = Learner.resume(cfg.run_dir, quiet=True, requested=cfg, asked=asked)
     else:
         if Learner.has_checkpoint(cfg.run_dir):
             raise McapLogError(f"{cfg.run_dir} already has a checkpoint; pass --resume to "
@@ -154,27 +152,6 @@ def train_offline(runs: Sequence[str | Path], cfg: LearnerConfig, epochs: int = 
     learner.finish()
     return OfflineResult(learner, Path(cfg.run_dir), stats, observed,
                          learner.rejected - rejected_before, metrics)
-
-
-def _require_asked_settings(learner: Learner, cfg: LearnerConfig, asked: Collection[str]) -> None:
-    """The `asked` fields of `cfg` against the resumed `learner`'s, as `python -m mopac_core train
-    --resume` checks its options: overrides by the settings they change on the checkpoint's
-    agent config. CheckpointError naming the differences unless `cfg.keep_checkpoint_settings`
-    (then they are logged and the checkpoint's kept)."""
-    from mopac_core.config import apply_override, from_dict, to_dict
-    from mopac_core.run_folder import require_same
-
-    requested = {k: getattr(cfg, k) for k in asked if k != "overrides"}
-    if "overrides" in asked:
-        changed = from_dict(to_dict(learner.agent_cfg))
-        for assignment in cfg.overrides:
-            apply_override(changed, assignment)
-        requested["agent"] = to_dict(changed)
-    saved = {**dataclasses.asdict(learner.cfg), "agent": to_dict(learner.agent_cfg)}
-    ignored = require_same(cfg.run_dir, saved, requested, cfg.keep_checkpoint_settings,
-                           "--keep-checkpoint-settings")
-    if ignored:
-        log.warning("%s: keeping the checkpoint's settings: %s", cfg.run_dir, "; ".join(ignored))
 
 
 def _chain(first: dict[str, np.ndarray],

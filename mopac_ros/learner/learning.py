@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -214,19 +214,24 @@ class Learner:
 
     @classmethod
     def resume(cls, source: str | Path, quiet: bool = False,
-               requested: LearnerConfig | None = None, **changes: Any) -> Learner:
+               requested: LearnerConfig | None = None, asked: Collection[str] | None = None,
+               **changes: Any) -> Learner:
         """The learner saved in the run folder `source`, to continue there or in `run_dir`.
 
-        `requested`: the config the caller asked for (the learner node's parameters). Its
-        RESUME_TAKES fields are taken (run_dir: an offline-trained learner can continue in a new
-        folder); any other that differs from the checkpoint's raises CheckpointError naming it,
-        unless its `keep_checkpoint_settings` (the checkpoint's are kept). `changes` replace
-        config fields as they are (e.g. `epochs=`). CheckpointError for a file that is not a
-        learner checkpoint."""
+        `requested`: the config the caller asked for. Its RESUME_TAKES fields are taken (run_dir:
+        an offline-trained learner can continue in a new folder); a setting of what is learned
+        that differs from the checkpoint's raises CheckpointError naming it, unless its
+        `keep_checkpoint_settings` (the checkpoint's are kept). Which settings: with `asked`
+        None, every field (the learner node, whose parameters are its whole config; its
+        overrides are the full list); else only the `asked` fields (a command line, as
+        `python -m mopac_ros.offline train --resume`: its overrides change the checkpoint's
+        agent settings). Checked before anything is restored. `changes` replace config fields as
+        they are (e.g. `epochs=`). CheckpointError for a file that is not a learner
+        checkpoint."""
         bundle = RunFolder.load(source, cls.KIND)
         saved = bundle["config"]["learner"]
         if requested is not None:
-            ignored = _settings_differences(source, saved, requested)
+            ignored = _settings_differences(source, saved, requested, asked)
             if ignored:
                 log.warning("%s: keeping the checkpoint's settings: %s", source,
                             "; ".join(ignored))
@@ -239,21 +244,27 @@ class Learner:
         return (Path(run_dir) / FILENAME).exists()
 
 
-def _settings_differences(source: str | Path, saved: dict[str, Any],
-                          requested: LearnerConfig) -> list[str]:
+def _settings_differences(source: str | Path, saved: dict[str, Any], requested: LearnerConfig,
+                          asked: Collection[str] | None) -> list[str]:
     """How `requested` differs from the checkpoint's learner config `saved` in what is learned
-    (CheckpointError unless `requested.keep_checkpoint_settings`). Overrides compare by the
-    settings they make on the checkpoint's preset, so `x=4` equals `x=4.0`; a size of 0 means
-    the task's and so matches any."""
-    def agent(overrides: list[str]) -> dict[str, Any]:
+    (CheckpointError unless `requested.keep_checkpoint_settings`); `asked` as in
+    `Learner.resume`. Overrides compare by the settings they make, so `x=4` equals `x=4.0`; a
+    size of 0 means the task's and so matches any."""
+    def agent(overrides: Sequence[str], base: list[str]) -> dict[str, Any]:
         cfg = preset(saved["task"], saved["algo"])
-        for assignment in overrides:
+        for assignment in (*base, *overrides):
             apply_override(cfg, assignment)
         return to_dict(cfg)
 
-    asked = {k: v for k, v in dataclasses.asdict(requested).items()
-             if k not in (*RESUME_TAKES, "overrides") and not (k.endswith("_dim") and v == 0)}
-    return require_same(
-        source, {**saved, "agent": agent(saved["overrides"])},
-        {**asked, "agent": agent(requested.overrides)}, requested.keep_checkpoint_settings,
-        "-p keep_checkpoint_settings:=true")
+    fields = dataclasses.asdict(requested)
+    if asked is None:  # the node: every parameter, its overrides the whole list
+        compared = {k: v for k, v in fields.items() if k not in (*RESUME_TAKES, "overrides")
+                    and not (k.endswith("_dim") and v == 0)}
+        wanted = agent(requested.overrides, [])
+        how = "-p keep_checkpoint_settings:=true"
+    else:  # a command line: what it set, its overrides on top of the checkpoint's
+        compared = {k: fields[k] for k in asked if k != "overrides"}
+        wanted = agent(requested.overrides if "overrides" in asked else [], saved["overrides"])
+        how = "--keep-checkpoint-settings"
+    return require_same(source, {**saved, "agent": agent([], saved["overrides"])},
+                        {**compared, "agent": wanted}, requested.keep_checkpoint_settings, how)
