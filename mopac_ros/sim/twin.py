@@ -247,7 +247,15 @@ class Twin:
                     target, limit = c.held_at, c.hold_force
                 else:
                     c.held_at = None
-                m.actuator_forcerange[c.actuator] = (-limit, limit)
+                low, high = -limit, limit
+                if c.motor.name in MOTOR_NAMES and limit > 0:
+                    # the Current Limit bounds a hand servo's motor torque, the actuator's drive
+                    # less its back-EMF (joint damping x speed), while the drive stays within
+                    # the stall torque: back-driven faster than that allows, the motor brakes
+                    # harder than the limit (its current goes above it)
+                    emf = m.dof_damping[c.dof] * d.qvel[c.dof]
+                    low, high = np.clip((emf - limit, emf + limit), -c.max_force, c.max_force)
+                m.actuator_forcerange[c.actuator] = (low, high)
                 if c.actuator == self._winch_actuator:
                     d.ctrl[c.actuator] = np.clip(target, *m.actuator_ctrlrange[c.actuator])
                 else:

@@ -86,7 +86,10 @@ def test_torque_off_frees_the_joints_and_the_current_limit_bounds_the_force(valv
     run(twin, clock, 0.3, lambda: hand.cycle(clock.now))
     pair = twin.sim.model.actuator("pair").id
     limit = 0.5 * 4.1 / 2.3  # N·m: 0.5 A through the torque constant
-    assert abs(twin.sim.data.actuator_force[pair]) == pytest.approx(limit, rel=0.02)
+    # the motor torque (the drive less the back-EMF) at the limit while the pair closes; the
+    # drive's range is set from the speed at the start of each twin step, hence 10 %
+    assert twin.sim.read().motor_velocity[MOTOR_NAMES.index("pair")] > 0.5
+    assert twin.sim.motor_torque()[MOTOR_NAMES.index("pair")] == pytest.approx(limit, rel=0.1)
     hand.enable(False, clock.now)
     run(twin, clock, 0.5, lambda: hand.cycle(clock.now))
     assert twin.sim.data.actuator_force[pair] == 0.0
