@@ -31,8 +31,12 @@ $(STAMP): pyproject.toml
 train: $(STAMP)
 	$(PY) -m bringup sim --run-dir $(RUN) $(TRAIN_ARGS)
 
+# Two workers, a test file each at a time (module-scoped graphs stay on one worker); the slowest
+# durations are printed at the end. `make test TEST_JOBS=0` runs in one process.
+TEST_JOBS  ?= 2
+
 test: $(STAMP)
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m pytest $(if $(filter 0,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadfile) --durations=15 $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
