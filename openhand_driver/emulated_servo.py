@@ -47,7 +47,7 @@ class EmulatedServo:
     velocity: float = 0.0  # counts/s
     current: float = 0.0  # current units
     load: float = 0.0  # current units added by an external load
-    obstacle: float | None = None  # counts; the shaft cannot pass it
+    obstacle: float | None = None  # counts; the shaft cannot pass it (it can back away from it)
     external_velocity: float = 0.0  # counts/s imposed from outside while torque is off
     faults: ServoFaults = field(default_factory=ServoFaults)
     external_plant: bool = False  # an outside physics model moves the shaft (no motor model)
@@ -55,6 +55,7 @@ class EmulatedServo:
     table: bytearray = field(default_factory=lambda: bytearray(ct.TABLE_SIZE))
     _last_time: float | None = None
     _last_contact: float | None = None
+    _obstacle_side: float = 0.0  # which side of the obstacle the shaft came from (-1, +1; 0: on it)
 
     def __post_init__(self) -> None:
         self.factory_defaults()
@@ -195,8 +196,13 @@ class EmulatedServo:
         max_step = min(profile, NO_LOAD_SPEED) * VELOCITY_UNIT * dt
         step = (goal - self.position) * (1.0 - math.exp(-dt / self.tau))
         target = self.position + max(-max_step, min(max_step, step))
+        if self.obstacle is not None and self.position != self.obstacle:
+            self._obstacle_side = math.copysign(1.0, self.position - self.obstacle)
         blocked = self.obstacle is not None and (
             (self.position <= self.obstacle < target) or (target < self.obstacle <= self.position))
+        if blocked and self.position == self.obstacle \
+                and self._obstacle_side * (target - self.position) > 0:
+            blocked = False  # backing away the way it came
         if blocked:
             target = self.obstacle
         self.velocity = (target - self.position) / dt

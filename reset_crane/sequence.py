@@ -5,7 +5,9 @@
 Lifting winds the tether in at `lift_speed` towards `palm_wound`; the object has reached the
 palm when the winch current rises above `palm_current` (or the winch lags its set-point by
 `max_lag`) within `palm_window` of `palm_wound`, or when `palm_wound` itself is reached. A
-current rise or lag earlier than that is a stall (a snagged tether). Holding waits
+current rise or lag earlier than that is a stall (a snagged tether or a swinging object caught on a
+finger): the tether is paid out by `retry_drop` and lifted again, up to `lift_retries` times,
+then the reset fails. Holding waits
 `hold_time`. Lowering pays out slowly to `start_wound` (object hanging at its start pose),
 releasing pays out to `slack_wound` and checks the current has dropped (the tether is slack).
 Each moving phase has a timeout; `abort` (e-stop) releases the winch at once. Every transition
@@ -47,7 +49,11 @@ class CraneConfig:
     lift_speed: float = 0.04
     """m/s while lifting"""
     lift_timeout: float = 8.0
-    """s allowed for lifting"""
+    """s allowed for lifting (retries included)"""
+    lift_retries: int = 2
+    """stalls while lifting that are retried (paid out by retry_drop, then lifted again)"""
+    retry_drop: float = 0.03
+    """m paid out after a stall while lifting, before lifting again"""
     hold_time: float = 2.0
     """s holding the object in the palm"""
     start_wound: float = 0.05
@@ -93,6 +99,9 @@ class ResetSequence:
     _setpoint: float = 0.0
     _entered: float = 0.0
     _last_step: float = 0.0
+    _retries: int = 0
+    _backoff_to: float | None = None
+    """m wound in to pay out to after a stall while lifting (None: lifting)"""
 
     @property
     def running(self) -> bool:
@@ -109,6 +118,7 @@ class ResetSequence:
             return False, self.result[1]
         self._setpoint = state.wound
         self._last_step = now
+        self._retries, self._backoff_to = 0, None
         self._to(Phase.LIFTING, now, "reset requested")
         return True, "reset started"
 
@@ -148,6 +158,11 @@ class ResetSequence:
 
     def _lifting(self, state: WinchState, dt: float, now: float) -> None:
         c = self.config
+        if self._backoff_to is not None and now - self._entered <= c.lift_timeout:
+            if state.wound > self._backoff_to + c.tolerance:  # paying out after a stall
+                self._advance(self._backoff_to, c.lift_speed, dt)
+                return
+            self._backoff_to = None
         blocked = (state.current >= c.palm_current
                    or abs(self._setpoint - state.wound) > c.max_lag)
         if abs(state.wound - c.palm_wound) <= c.tolerance:
@@ -156,8 +171,16 @@ class ResetSequence:
             self.winch.hold()
             self._to(Phase.HOLDING, now, f"object in the palm ({state.current:.2f} A at "
                                          f"{state.wound:.3f} m)")
+        elif blocked and self._retries < c.lift_retries and now - self._entered <= c.lift_timeout:
+            self._retries += 1
+            self._setpoint = state.wound
+            self._backoff_to = max(c.slack_wound, state.wound - c.retry_drop)
+            self.log(f"stall while lifting at {state.wound:.3f} m ({state.current:.2f} A): "
+                     f"paying out {c.retry_drop:.3f} m to lift again "
+                     f"(retry {self._retries} of {c.lift_retries})")
         elif blocked:
-            self._fail(now, f"stall while lifting at {state.wound:.3f} m ({state.current:.2f} A)")
+            self._fail(now, f"stall while lifting at {state.wound:.3f} m ({state.current:.2f} A)"
+                       + (f" after {self._retries} retries" if self._retries else ""))
         elif now - self._entered > c.lift_timeout:
             self._fail(now, f"lifting timed out after {c.lift_timeout:.1f} s")
         else:

@@ -65,10 +65,27 @@ def test_a_snag_far_from_the_palm_is_a_stall(winch, winch_bus):
     config = fast_config()
     with winch_bus.lock:
         winch_bus.servo(WINCH_ID).obstacle = winch.to_counts(0.008)
-    seq = ResetSequence(winch, config, log=lambda _: None)
+    lines = []
+    seq = ResetSequence(winch, config, log=lines.append)
     seq.start(time.monotonic())
     assert run(seq) is Phase.FAULT
-    assert "stall while lifting" in seq.result[1]
+    assert "stall while lifting at 0.00" in seq.result[1]
+    assert f"after {config.lift_retries} retries" in seq.result[1]
+    assert sum("paying out" in line for line in lines) == config.lift_retries
+
+
+def test_a_snag_that_comes_free_is_lifted_again_after_paying_out(winch, winch_bus):
+    config = fast_config()
+    with winch_bus.lock:
+        winch_bus.servo(WINCH_ID).obstacle = winch.to_counts(0.008)
+    lines = []
+    seq = ResetSequence(winch, config, log=lines.append)
+    seq.start(time.monotonic())
+    run(seq, until=lambda s: any("paying out" in line for line in lines))
+    with winch_bus.lock:  # the swinging object slips off the finger it caught on
+        winch_bus.servo(WINCH_ID).obstacle = None
+    assert run(seq) is Phase.IDLE and seq.result[0], seq.transitions
+    assert [t.target for t in seq.transitions].count(Phase.LIFTING) == 1
 
 
 @pytest.mark.parametrize("phase, overrides", [
