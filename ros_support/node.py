@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -121,14 +122,24 @@ def call_service(client: Client, request: Any, timeout: float,
                 client.remove_pending_request(future)
 
 
-def _interrupt(signum: int, frame: Any) -> None:
-    """The first SIGINT/SIGTERM ends the spin; later ones are ignored, so that none can cut
-    `make_safe` short (a SIGKILLed multi-threaded supervisor delivers its parent-death SIGTERM
-    once per thread the node is reparented through; a second Ctrl-C is no reason to leave a
-    servo powered). SIGKILL still ends the process."""
+def _ignore_signals() -> None:
+    """Later SIGINT/SIGTERMs are ignored, so that none can cut `make_safe` short (a SIGKILLed
+    multi-threaded supervisor delivers its parent-death SIGTERM once per thread the node is
+    reparented through; a second Ctrl-C is no reason to leave a servo powered). SIGKILL still
+    ends the process."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    """The first SIGINT/SIGTERM ends a node's own main loop (`run`'s `loop`, in the main thread
+    while its callbacks run in other threads)."""
+    _ignore_signals()
     raise KeyboardInterrupt(f"signal {signum}")
+
+
+STOP_POLL = 0.1
+"""Longest time (s) from a SIGINT/SIGTERM to the end of a spin, when no callback is running."""
 
 
 class SafeNode(Node):
@@ -149,18 +160,25 @@ def run(name: str, make_node: Callable[[], N], args: list[str] | None = None,
         threads: int = 1, loop: Callable[[N], int | None] | None = None,
         errors: tuple[type[Exception], ...] = ()) -> None:
     """Init, build the node, spin until SIGINT/SIGTERM or shutdown, and always end with the
-    node's `make_safe()`. SIGINT and SIGTERM raise KeyboardInterrupt in the main thread, so no
-    callback runs on a shut-down context. A bad port or parameter (or one of `errors`) while
-    building the node exits with 1 and a one-line reason; an error while spinning keeps its
-    traceback.
+    node's `make_safe()`, so no callback runs on a shut-down context. A bad port or parameter
+    (or one of `errors`) while building the node exits with 1 and a one-line reason; an error
+    while spinning keeps its traceback.
 
+    Without `loop`, the main thread spins (`threads` > 1: a `PoolExecutor`) and a signal ends
+    the spin between two callbacks: one that runs (a bus transaction, a file write) completes.
     With `loop`, the node's own main loop (the env's episodes, the learner's wait for its
-    training) runs in the main thread while a `BackgroundExecutor` of `threads` spins it; its
-    return value is the exit code (None: 0). Without, the main thread spins (`threads` > 1: a
-    `PoolExecutor`)."""
+    training) runs in the main thread while a `BackgroundExecutor` of `threads` spins it, a
+    signal raises KeyboardInterrupt in that loop, and the loop's return value is the exit code
+    (None: 0)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
+    stop = threading.Event()
+
+    def stop_spin(signum: int, frame: Any) -> None:
+        _ignore_signals()
+        stop.set()
+
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _interrupt if loop is not None else stop_spin)
     node = background = None
     code: int | None = None
     try:
@@ -176,7 +194,8 @@ def run(name: str, make_node: Callable[[], N], args: list[str] | None = None,
             executor = (PoolExecutor(threads, node.inline) if threads > 1
                         else SingleThreadedExecutor())
             executor.add_node(node)
-            executor.spin()
+            while not stop.is_set() and rclpy.ok():
+                executor.spin_once(timeout_sec=STOP_POLL)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -14,14 +14,11 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -34,7 +31,7 @@ from rclpy.topic_endpoint_info import TopicEndpointInfo
 from mopac_ros.recorder.mcap_writer import McapLogError, RunWriter, Topic, WriterConfig
 from mopac_ros.recorder.qos import QosProfile, adapted_qos
 from ros_support import topics
-from ros_support.node import SafeNode, declare_config
+from ros_support.node import SafeNode, declare_config, run
 
 
 @dataclass
@@ -252,28 +249,7 @@ class RecorderNode(SafeNode):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Not `ros_support.node.run`: its KeyboardInterrupt can land inside a write callback and
-    leave the MCAP file without its footer; rclpy's own handler ends the spin between callbacks."""
-    rclpy.init(args=args)
-    node = None
-    failed = False
-    try:
-        node = RecorderNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (McapLogError, ValueError) as exc:  # a run_dir holding a run, a bad parameter
-        rclpy.logging.get_logger("recorder").error(str(exc))
-        failed = True
-    finally:
-        if node is not None:
-            node.make_safe()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if failed:
-        sys.exit(1)
+    run("recorder", RecorderNode, args, errors=(McapLogError,))  # a run_dir holding a run
 
 
 if __name__ == "__main__":
