@@ -254,9 +254,11 @@ def run_study(specs: Sequence[RunSpec], jobs: int = 1) -> list[str]:
 
 def final_evaluation(spec: RunSpec, episodes: int = FINAL_EPISODES,
                      seed: int = FINAL_SEED) -> np.ndarray | None:
-    """Returns [episodes] of fresh deterministic episodes of the run's final policy (None when
-    the run has no checkpoint), cached in the run folder's eval_final.json for that checkpoint;
-    the run folder is otherwise only read."""
+    """Returns [episodes] of deterministic episodes of the run's final policy, each from a fresh
+    start (`reset(seed=seed + i)`: the scene restarted, on the valve a random start angle, then
+    the env's own start of an episode), so a policy that turns the valve only from some angles
+    is measured over many, not stuck at one (None when the run has no checkpoint). Cached in the
+    run folder's eval_final.json for that checkpoint; the run folder is otherwise only read."""
     from mopac_core import checkpoint
     from mopac_core.trainer import Trainer
 
@@ -265,15 +267,18 @@ def final_evaluation(spec: RunSpec, episodes: int = FINAL_EPISODES,
         return None
     cache = folder / "eval_final.json"
     # the checkpoint is saved with every logged epoch: its step count is the log's last one
-    key = {"env_steps": _logged_steps(spec), "episodes": episodes, "seed": seed}
+    key = {"env_steps": _logged_steps(spec), "episodes": episodes, "seed": seed,
+           "starts": "seeded restart per episode"}
     if cache.exists():
         stored = json.loads(cache.read_text())
         if {k: stored.get(k) for k in key} == key:
             return np.array(stored["returns"])
     trainer = Trainer.resume(folder, quiet=True)  # writes nothing before `run`
     key["env_steps"] = trainer.agent.env_steps
-    trainer.eval_env.reset(seed=seed)
-    returns = trainer.evaluate(episodes)
+    returns = []
+    for i in range(episodes):
+        trainer.eval_env.reset(seed=seed + i)
+        returns += trainer.evaluate(1)
     cache.write_text(json.dumps({**key, "returns": returns}))
     return np.array(returns)
 
