@@ -158,7 +158,8 @@ class ResetSequence:
 
     def _lifting(self, state: WinchState, dt: float, now: float) -> None:
         c = self.config
-        if self._backoff_to is not None and now - self._entered <= c.lift_timeout:
+        timed_out = now - self._entered > c.lift_timeout
+        if self._backoff_to is not None and not timed_out:
             if state.wound > self._backoff_to + c.tolerance:  # paying out after a stall
                 self._advance(self._backoff_to, c.lift_speed, dt)
                 return
@@ -171,7 +172,7 @@ class ResetSequence:
             self.winch.hold()
             self._to(Phase.HOLDING, now, f"object in the palm ({state.current:.2f} A at "
                                          f"{state.wound:.3f} m)")
-        elif blocked and self._retries < c.lift_retries and now - self._entered <= c.lift_timeout:
+        elif blocked and self._retries < c.lift_retries and not timed_out:
             self._retries += 1
             self._setpoint = state.wound
             self._backoff_to = max(c.slack_wound, state.wound - c.retry_drop)
@@ -181,7 +182,7 @@ class ResetSequence:
         elif blocked:
             self._fail(now, f"stall while lifting at {state.wound:.3f} m ({state.current:.2f} A)"
                        + (f" after {self._retries} retries" if self._retries else ""))
-        elif now - self._entered > c.lift_timeout:
+        elif timed_out:
             self._fail(now, f"lifting timed out after {c.lift_timeout:.1f} s")
         else:
             self._advance(c.palm_wound, c.lift_speed, dt)

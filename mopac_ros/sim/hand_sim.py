@@ -146,14 +146,17 @@ class HandSim:
         self.model.opt.disableactuator = disableactuator
         self.enabled = not disableactuator & (1 << HAND_ACTUATOR_GROUP)
 
+    def back_emf(self) -> np.ndarray:
+        """Each servo's back-EMF as a torque (N·m, MOTOR_NAMES order): its joint's damping x its
+        speed."""
+        return self.model.dof_damping[self._servo_dof] * self.data.qvel[self._servo_dof]
+
     def motor_torque(self) -> np.ndarray:
         """Each servo's motor torque (N·m, MOTOR_NAMES order), what its current measures: the
-        actuator's torque less the back-EMF (the servo joint's damping x its speed); 0 with
-        torque off."""
+        actuator's torque less the back-EMF; 0 with torque off."""
         if not self.enabled:
             return np.zeros(len(MOTOR_NAMES))
-        d, dof = self.data, self._servo_dof
-        return d.actuator_force[self._servo_act] - self.model.dof_damping[dof] * d.qvel[dof]
+        return self.data.actuator_force[self._servo_act] - self.back_emf()
 
     # --- sensors -----------------------------------------------------------------------------
     def object_pose(self) -> tuple[np.ndarray, np.ndarray]:

@@ -232,6 +232,7 @@ class Twin:
         """Goal, torque and current limit of each servo into the scene, and injected loads."""
         m, d = self.sim.model, self.sim.data
         hand_goals = {}
+        emf = dict(zip(MOTOR_NAMES, self.sim.back_emf(), strict=True))
         for c in coupled:
             c.servo.advance(now)  # the Bus Watchdog may take the goal
             limit = c.force_limit()
@@ -248,13 +249,13 @@ class Twin:
                 else:
                     c.held_at = None
                 low, high = -limit, limit
-                if c.motor.name in MOTOR_NAMES and limit > 0:
+                if c.motor.name in emf and limit > 0:
                     # the Current Limit bounds a hand servo's motor torque, the actuator's drive
-                    # less its back-EMF (joint damping x speed), while the drive stays within
-                    # the stall torque: back-driven faster than that allows, the motor brakes
-                    # harder than the limit (its current goes above it)
-                    emf = m.dof_damping[c.dof] * d.qvel[c.dof]
-                    low, high = np.clip((emf - limit, emf + limit), -c.max_force, c.max_force)
+                    # less its back-EMF, while the drive stays within the stall torque:
+                    # back-driven faster than that allows, the motor brakes harder than the
+                    # limit (its current goes above it)
+                    e = emf[c.motor.name]
+                    low, high = np.clip((e - limit, e + limit), -c.max_force, c.max_force)
                 m.actuator_forcerange[c.actuator] = (low, high)
                 if c.actuator == self._winch_actuator:
                     d.ctrl[c.actuator] = np.clip(target, *m.actuator_ctrlrange[c.actuator])

@@ -61,13 +61,19 @@ def test_object_reaching_the_palm_is_detected_from_the_current(winch, winch_bus)
     assert run(seq) is Phase.IDLE and seq.result[0]
 
 
-def test_a_snag_far_from_the_palm_is_a_stall(winch, winch_bus):
-    config = fast_config()
+def snagged(winch, winch_bus) -> tuple[ResetSequence, list[str]]:
+    """A started reset whose tether snags 8 mm in, and the lines it logs."""
     with winch_bus.lock:
         winch_bus.servo(WINCH_ID).obstacle = winch.to_counts(0.008)
-    lines = []
-    seq = ResetSequence(winch, config, log=lines.append)
+    lines: list[str] = []
+    seq = ResetSequence(winch, fast_config(), log=lines.append)
     seq.start(time.monotonic())
+    return seq, lines
+
+
+def test_a_snag_far_from_the_palm_is_a_stall(winch, winch_bus):
+    seq, lines = snagged(winch, winch_bus)
+    config = seq.config
     assert run(seq) is Phase.FAULT
     assert "stall while lifting at 0.00" in seq.result[1]
     assert f"after {config.lift_retries} retries" in seq.result[1]
@@ -75,12 +81,7 @@ def test_a_snag_far_from_the_palm_is_a_stall(winch, winch_bus):
 
 
 def test_a_snag_that_comes_free_is_lifted_again_after_paying_out(winch, winch_bus):
-    config = fast_config()
-    with winch_bus.lock:
-        winch_bus.servo(WINCH_ID).obstacle = winch.to_counts(0.008)
-    lines = []
-    seq = ResetSequence(winch, config, log=lines.append)
-    seq.start(time.monotonic())
+    seq, lines = snagged(winch, winch_bus)
     run(seq, until=lambda s: any("paying out" in line for line in lines))
     with winch_bus.lock:  # the swinging object slips off the finger it caught on
         winch_bus.servo(WINCH_ID).obstacle = None
