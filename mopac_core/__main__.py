@@ -21,12 +21,14 @@ def main(argv: list[str] | None = None) -> int:
     train.add_argument("--out", default=None, help="run folder (default runs/ENV/ALGO/seedS)")
     train.add_argument("--eval-episodes", type=int, help="(default 5)")
     train.add_argument("--threads", type=int, help="torch threads (default 1)")
+    train.add_argument("--device", help="torch device of training: cpu (default), cuda, cuda:N")
     train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override an agent setting, e.g. --set updates_per_step=10 "
                             "--set mpr.num_samples=50 (repeatable)")
     train.add_argument("--resume", default=None, metavar="DIR",
-                       help="continue the run in DIR (to --steps total if given; --threads may "
-                            "change too; any other option given must match the checkpoint)")
+                       help="continue the run in DIR (to --steps total if given; --threads and "
+                            "--device may change too; any other option given must match the "
+                            "checkpoint)")
     train.add_argument("--keep-checkpoint-settings", action="store_true",
                        help="with --resume: continue with the checkpoint's settings where the "
                             "options given differ (instead of refusing)")
@@ -51,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
             apply_override(AgentConfig(), assignment)
         except KeyError as err:
             raise SystemExit(f"--set {err.args[0]}") from None
-    given = {k: getattr(args, k) for k in ("env", "algo", "seed", "eval_episodes", "threads")
+    given = {k: getattr(args, k) for k in ("env", "algo", "seed", "eval_episodes", "threads",
+                                          "device")
              if getattr(args, k) is not None}
     if args.keep_checkpoint_settings and not args.resume:
         parser.error("--keep-checkpoint-settings applies to --resume only")

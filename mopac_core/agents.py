@@ -16,7 +16,6 @@ The environment always sees the agent's own policy (or planner): MPR only makes 
 
 from __future__ import annotations
 
-import copy
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -137,7 +136,7 @@ class SACAgent(Agent):
         return self.sac.act(obs, deterministic)
 
     def actor_state(self) -> dict[str, Any]:
-        return {"policy": copy.deepcopy(self.sac.policy.state_dict())}
+        return {"policy": cpu_copy(self.sac.policy)}
 
     def _batch(self):
         return self.env_buffer.sample(self.cfg.sac.batch_size, self.rng)
@@ -167,7 +166,7 @@ class _ModelBased:
         transitions observed since the previous fit: data no fit has trained on."""
         if self.training_epoch > self.cfg.model_train_until_epoch:
             return {}
-        data = [x.numpy() for x in self.env_buffer.all()[:4]]
+        data = [x.cpu().numpy() for x in self.env_buffer.all()[:4]]
         metrics = {}
         new = min(self.env_steps - self.fitted_steps, len(self.env_buffer))
         if self.fitted_steps and new:
@@ -285,7 +284,7 @@ class MBRLAgent(_ModelBased, Agent):
         return self.planner.act(obs, rollout_horizon(self.cfg.rollout_horizon, self.training_epoch))
 
     def actor_state(self) -> dict[str, Any]:
-        return {"model": copy.deepcopy(self.model.state_dict()),
+        return {"model": cpu_copy(self.model),
                 "horizon": rollout_horizon(self.cfg.rollout_horizon, self.training_epoch)}
 
     def _train(self, new_steps: int, model_rounds: int) -> dict[str, float]:
@@ -326,8 +325,13 @@ class Actor:
     def __call__(self, obs: np.ndarray, deterministic: bool) -> np.ndarray:
         if self.policy is not None:
             obs_t = torch.as_tensor(obs, dtype=torch.float32)
-            return self.policy(obs_t, deterministic)[0].numpy()
+            return self.policy(obs_t, deterministic)[0].cpu().numpy()
         return self.planner.act(np.asarray(obs, np.float32), self.horizon)
+
+
+def cpu_copy(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """A copy of the module's state_dict in CPU memory, whatever device it trains on."""
+    return {k: v.detach().to("cpu", copy=True) for k, v in module.state_dict().items()}
 
 
 def make_agent(obs_dim: int, act_dim: int, cfg: AgentConfig, termination: TerminationFn,

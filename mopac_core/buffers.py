@@ -67,7 +67,8 @@ class ReplayBuffer:
         return self.batch(self._slots(rng.integers(0, self.size, batch_size)))
 
     def batch(self, idx: np.ndarray) -> Batch:
-        return Batch(*(torch.from_numpy(getattr(self, f)[idx]) for f in self.FIELDS))
+        """The transitions in slots idx, as tensors on the default device (mopac_core.device)."""
+        return Batch(*(torch.as_tensor(getattr(self, f)[idx]) for f in self.FIELDS))
 
     def all(self) -> Batch:
         """Every stored transition, oldest first."""

@@ -139,7 +139,7 @@ def to_tensors(value: Any) -> Any:
 def to_numpy(value: Any) -> Any:
     """Inverse of `to_tensors`: every tensor as a numpy array."""
     if isinstance(value, torch.Tensor):
-        return value.numpy()
+        return value.cpu().numpy()
     if isinstance(value, dict):
         return {k: to_numpy(v) for k, v in value.items()}
     if isinstance(value, list | tuple):

@@ -62,7 +62,8 @@ class Rollout:
         return len(self.obs)
 
     def numpy(self) -> tuple:
-        return tuple(x.numpy() for x in (self.obs, self.act, self.rew, self.next_obs, self.done))
+        return tuple(x.cpu().numpy()
+                     for x in (self.obs, self.act, self.rew, self.next_obs, self.done))
 
 
 @torch.no_grad()

@@ -55,4 +55,4 @@ class MPPIPlanner:
             w = importance_weights(ret, self.cfg.temperature)
             mean = torch.einsum("k,kta->ta", w, seqs)
         self.plan = mean
-        return mean[0].numpy()
+        return mean[0].cpu().numpy()

@@ -78,7 +78,7 @@ class SAC:
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """obs [o] or [B, o] -> action in [-1, 1], same leading shape."""
         action, _ = self.policy(torch.as_tensor(obs, dtype=torch.float32), deterministic)
-        return action.numpy()
+        return action.cpu().numpy()
 
     @torch.no_grad()
     def terminal_value(self, obs: torch.Tensor) -> torch.Tensor:

@@ -15,6 +15,7 @@ import torch
 from mopac_core.agents import Agent, make_agent
 from mopac_core.checkpoint import Fields, Part, Parts, to_numpy, to_tensors
 from mopac_core.config import AgentConfig, apply_override, from_dict, preset, to_dict
+from mopac_core.device import select_device
 from mopac_core.envs import env_state, make_env, restore_env_state
 from mopac_core.logger import progress_line
 from mopac_core.run_folder import RunFolder, require_same
@@ -37,6 +38,8 @@ class TrainConfig:
     """deterministic evaluation episodes at the end of every epoch"""
     threads: int = 1
     """torch intra-op threads (one is fastest for these small networks on few cores)"""
+    device: str = "cpu"
+    """torch device of training: cpu, cuda or cuda:N (mopac_core.device)"""
 
 
 class Trainer:
@@ -48,6 +51,7 @@ class Trainer:
                  quiet: bool = False):
         self.cfg, self.quiet = cfg, quiet
         torch.set_num_threads(cfg.threads)
+        select_device(cfg.device)
         self.agent_cfg = agent_cfg or preset(cfg.env, cfg.algo)
         self.out = Path(cfg.out)
         self.env, self.eval_env = make_env(cfg.env), make_env(cfg.env)
@@ -141,15 +145,16 @@ class Trainer:
         """A trainer continuing the run in `run_dir` (optionally to a new total of `steps`).
 
         `settings` (TrainConfig fields but steps and out) and `overrides` (`key=value` agent
-        settings) are what the caller asked for: `threads` is taken, any other that differs
-        from the checkpoint's raises CheckpointError naming it, unless `keep_settings` (the
-        checkpoint's are used). CheckpointError too for a file that is not a trainer
-        checkpoint. Nothing in `run_dir` is written before `run`."""
+        settings) are what the caller asked for: `threads` and `device` are taken, any other
+        that differs from the checkpoint's raises CheckpointError naming it, unless
+        `keep_settings` (the checkpoint's are used). CheckpointError too for a file that is not
+        a trainer checkpoint. Nothing in `run_dir` is written before `run`."""
         bundle = RunFolder.load(run_dir, cls.KIND)
         saved = bundle["config"]
         cfg, agent_cfg = TrainConfig(**saved["train"]), from_dict(saved["agent"])
         asked = dict(settings or {})
         cfg.threads = asked.pop("threads", cfg.threads)  # how to run, not what: may change
+        cfg.device = asked.pop("device", cfg.device)
         if overrides:
             changed = from_dict(saved["agent"])
             for assignment in overrides:

@@ -22,6 +22,7 @@ import torch
 from mopac_core.agents import Agent, make_agent
 from mopac_core.checkpoint import FILENAME, Fields, Parts
 from mopac_core.config import AgentConfig, apply_override, from_dict, preset, to_dict
+from mopac_core.device import select_device
 from mopac_core.logger import progress_line
 from mopac_core.run_folder import RunFolder, require_same
 from mopac_core.termination import termination_fn
@@ -51,12 +52,15 @@ class LearnerConfig:
     """`done` becomes true after this many logged evaluations; 0 = never"""
     threads: int = 1
     """torch intra-op threads"""
+    device: str = "cpu"
+    """torch device of training (model fits, MPR, SAC): cpu, cuda or cuda:N; the acting copy
+    of the policy stays on the CPU of the learner's host (mopac_core.device)"""
     keep_checkpoint_settings: bool = False
     """on resuming (run_dir or init_from): continue with the checkpoint's task, algo, seed, sizes,
     overrides and learn_from_evaluation where these differ; false: refuse to start"""
 
 
-RESUME_TAKES = ("run_dir", "epochs", "threads", "keep_checkpoint_settings")
+RESUME_TAKES = ("run_dir", "epochs", "threads", "device", "keep_checkpoint_settings")
 """LearnerConfig fields a resume takes from the request: how to run, not what is learned"""
 
 
@@ -82,6 +86,7 @@ class Learner:
         where from) the one checkpointed there: its log continues if that is `cfg.run_dir`."""
         self.cfg, self.quiet = cfg, quiet
         torch.set_num_threads(cfg.threads)
+        select_device(cfg.device)
         if agent_cfg is None:
             agent_cfg = preset(cfg.task, cfg.algo)
             for assignment in cfg.overrides:
