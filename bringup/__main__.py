@@ -1,5 +1,5 @@
 """python -m bringup sim|real|twin|offline [--config FILE] [--set NODE.PARAM=VALUE ...]
-                  [--run-dir DIR]
+                  [--run-dir DIR] [--domain ID] [--only NODE,... | --except NODE,...]
 python -m bringup echo TOPIC [--once] [--count N] [--type pkg/msg/Type]
 python -m bringup list
 python -m bringup enable [--off] [--timeout S]
@@ -45,6 +45,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="ROS_DOMAIN_ID of the graph (same as --set ros_domain_id=ID)")
     parser.add_argument("--run-dir", metavar="DIR",
                         help="run folder (default from the profile, runs/PROFILE-STAMP)")
+    part = parser.add_mutually_exclusive_group()
+    part.add_argument("--only", metavar="NODE,...", type=_names, default=[],
+                      help="start only these nodes of the profile (a graph split over hosts: "
+                           "e.g. --only learner on the workstation)")
+    part.add_argument("--except", dest="exclude", metavar="NODE,...", type=_names, default=[],
+                      help="start every node but these (e.g. --except learner on the robot PC)")
     parser.add_argument("--dry-run", action="store_true",
                         help="write the run folder's params files, print the commands, start "
                              "nothing")
@@ -54,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         domain = [] if args.domain is None else [f"ros_domain_id={args.domain}"]
         profile = load_profile(args.config or config_path(args.profile),
-                               [*args.overrides, *domain], args.run_dir)
+                               [*args.overrides, *domain], args.run_dir, only=args.only,
+                               exclude=args.exclude)
     except ProfileError as e:
         print(f"bringup: error: {e}", file=sys.stderr)
         return 2
@@ -73,6 +80,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"run folder: {profile.run_dir}")
         return 0
     return supervisor.run()
+
+
+def _names(text: str) -> list[str]:
+    """`a,b` -> ["a", "b"] (node names of --only / --except)."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("expected NODE[,NODE...]")
+    return names
 
 
 def missing_modules(profile: Profile) -> list[str]:

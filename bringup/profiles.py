@@ -9,6 +9,7 @@ ROS-free. A profile file looks like (every key but `nodes` optional; docs/bringu
     run_dir: runs/sim-${stamp}    # shared by the nodes as ${run_dir}
     shutdown_timeout: 10.0        # s per shutdown stage before SIGTERM, again before SIGKILL
     exit_when: {node: learner, exits: true}
+    elsewhere: []                 # nodes of the graph other hosts run (--only / --except)
     env: {FASTRTPS_DEFAULT_PROFILES_FILE: ${repo}/apriltag_tracker/config/fastdds_large_images.xml}
     nodes:
       - name: sim
@@ -45,7 +46,7 @@ DISCOVERY_RANGES = ("LOCALHOST", "SUBNET", "OFF", "SYSTEM_DEFAULT")
 GLOBAL_KEYS = ("ros_domain_id", "discovery_range", "use_sim_time", "run_dir", "shutdown_timeout")
 _NODE_KEYS = {"name", "module", "command", "args", "ros", "parameters", "critical", "role", "env",
               "stop_timeout", "ready_file"}
-_PROFILE_KEYS = {"profile", *GLOBAL_KEYS, "exit_when", "env", "nodes"}
+_PROFILE_KEYS = {"profile", *GLOBAL_KEYS, "exit_when", "env", "nodes", "elsewhere"}
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*\Z")
 _VAR = re.compile(r"\$\{([^}]*)\}")
 
@@ -104,6 +105,8 @@ class Profile:
     shutdown_timeout: float = 10.0
     exit_when: ExitWhen | None = None
     env: dict[str, str] = field(default_factory=dict)
+    elsewhere: tuple[str, ...] = ()
+    """nodes of the profile another host runs (`--only` / `--except`: a graph split by host)"""
 
     def node(self, name: str) -> NodeSpec:
         for n in self.nodes:
@@ -122,14 +125,38 @@ class Profile:
         return [s for s in stages if s]
 
 
+def select_nodes(profile: Profile, only: list[str] = (), exclude: list[str] = ()) -> Profile:
+    """The part of a graph split over hosts that this host runs: the nodes named in `only`, or
+    every node but those in `exclude` (`--only` / `--except`; node names as in the profile). A
+    name the profile does not have is an error, as is a part without nodes. When the `exit_when`
+    node runs elsewhere this part has no end of its own (it runs until stopped)."""
+    if only and exclude:
+        raise ProfileError("give --only or --except, not both")
+    for name in (*only, *exclude):
+        profile.node(name)
+    keep = [n for n in profile.nodes if (n.name in only if only else n.name not in exclude)]
+    if not keep:
+        raise ProfileError(f"--except {','.join(exclude)} leaves no node of profile "
+                           f"{profile.name!r} to start")
+    gone = tuple(n.name for n in profile.nodes if n not in keep)
+    exit_when = profile.exit_when
+    if exit_when is not None and exit_when.node in gone:
+        exit_when = None
+    return replace(profile, nodes=keep, exit_when=exit_when,
+                   elsewhere=(*profile.elsewhere, *gone))
+
+
 def config_path(profile: str) -> Path:
     """The default profile file bringup/config/PROFILE.yaml."""
     return CONFIG_DIR / f"{profile}.yaml"
 
 
 def load_profile(path: str | Path, overrides: list[str] = (), run_dir: str | None = None,
-                 stamp: str | None = None) -> Profile:
-    """Read a profile file, apply `--set` overrides, and resolve `${...}` in it.
+                 stamp: str | None = None, only: list[str] = (),
+                 exclude: list[str] = ()) -> Profile:
+    """Read a profile file, keep the part `only` / `exclude` select (select_nodes), apply
+    `--set` overrides (to that part's nodes: one naming a node that runs elsewhere is an error),
+    and resolve `${...}` in it.
 
     `run_dir` (from `--run-dir`) wins over the file and the overrides; relative paths are made
     absolute against the current directory. `stamp` defaults to the local time, YYYYmmdd-HHMMSS.
@@ -144,6 +171,8 @@ def load_profile(path: str | Path, overrides: list[str] = (), run_dir: str | Non
     except yaml.YAMLError as e:
         raise ProfileError(f"{path}: not valid YAML: {' '.join(str(e).split())}") from None
     profile = parse_profile(data, default_name=path.stem, where=str(path))
+    if only or exclude:
+        profile = select_nodes(profile, list(only), list(exclude))
     for item in overrides:
         profile = apply_override(profile, item)
     if run_dir is not None:
@@ -178,6 +207,12 @@ def parse_profile(data: Any, default_name: str = "profile", where: str = "profil
             profile = _set_global(profile, key, data[key], where)
     if data.get("exit_when") is not None:
         profile.exit_when = _parse_exit_when(data["exit_when"], profile, where)
+    elsewhere = data.get("elsewhere") or []
+    if not (isinstance(elsewhere, list) and all(isinstance(n, str) and _NAME.match(n)
+                                                for n in elsewhere)) or seen & set(elsewhere):
+        raise ProfileError(f"{where}: `elsewhere` lists the names of nodes other hosts run "
+                           "(none of this profile's)")
+    profile.elsewhere = tuple(elsewhere)
     return profile
 
 
@@ -281,6 +316,9 @@ def apply_override(profile: Profile, item: str) -> Profile:
                                f"setting ({', '.join(GLOBAL_KEYS)})")
         return _set_global(profile, key, value, f"--set {item!r}")
     node_name, param = key.split(".", 1)
+    if node_name in profile.elsewhere:
+        raise ProfileError(f"--set {item!r}: {node_name} runs on another host (not in this "
+                           "part of the graph); set it in that host's bringup")
     node = profile.node(node_name)
     if not node.ros:
         raise ProfileError(f"--set {item!r}: {node_name} is not a ROS node; it has no parameters")

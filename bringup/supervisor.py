@@ -17,7 +17,8 @@ that forked the child ends, so nodes are only started from the main thread, whic
 as the supervisor. A node started by hand has no such parent and is not affected.
 
 Network: every node gets the graph's ROS_DOMAIN_ID, chosen explicitly and printed; a graph does
-not start on a domain where an env node, a hand driver or a sim already runs (`domain_check`).
+not start on a domain where an env node, a hand driver or a sim already runs (`domain_check`;
+a part of a graph split over hosts checks for the nodes it would duplicate, see exclusive_names).
 With LOCALHOST discovery the nodes get the Fast DDS profile config/fastdds_localhost.xml (UDP on
 127.0.0.1 and shared memory only), unless the user gives a profiles file of their own.
 """
@@ -50,9 +51,12 @@ _prctl = ctypes.CDLL(None, use_errno=True).prctl if sys.platform == "linux" else
 LOCALHOST_PROFILE = CONFIG_DIR / "fastdds_localhost.xml"
 PROFILES_FILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE",  # read by Fast DDS 2 (Jazzy)
                            "FASTDDS_DEFAULT_PROFILES_FILE")  # by Fast DDS 3
-EXCLUSIVE_NODES = ("mopac_env", "hand_driver", "sim")
+HAND_NODES = ("mopac_env", "hand_driver", "sim")
 """ROS node names of which a domain may hold one graph's only: the env commands the hand, the
-driver (or the sim standing in for it) obeys whoever publishes /hand/command"""
+driver (or the sim standing in for it) obeys whoever publishes /hand/command. Checked by a graph
+(or a part of one) that starts a controller or an actuator."""
+LEARNER_NODES = ("mopac_learner",)
+"""checked by a graph (or part) that starts a learner: two would both answer /mopac/observation"""
 DOMAIN_CHECK_WAIT = 5.0  # s for discovery to show the nodes already on the domain
 
 
@@ -119,7 +123,7 @@ class Supervisor:
                     "shutdown_timeout": self.profile.shutdown_timeout,
                     "exit_when": None if self.profile.exit_when is None
                     else {"node": self.profile.exit_when.node, "exits": True},
-                    "env": self.profile.env,
+                    "env": self.profile.env, "elsewhere": list(self.profile.elsewhere),
                     "nodes": [{k: v for k, v in vars(s).items() if v is not None}
                               for s in self.profile.nodes]}
         (self.run_dir / "params" / "profile.yaml").write_text(
@@ -173,14 +177,23 @@ class Supervisor:
             env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
         return env
 
+    def exclusive_names(self) -> list[str]:
+        """ROS node names that must not be on the domain already: HAND_NODES if this graph
+        starts a controller or an actuator, LEARNER_NODES if it starts a learner (the part of a
+        split graph on the learner's host does not look for the robot PC's env node)."""
+        roles = {spec.role for spec in self.profile.nodes if spec.ros}
+        return ([*HAND_NODES] if roles & {"controller", "actuator"} else []) + \
+            ([*LEARNER_NODES] if "learning" in roles else [])
+
     def occupied(self) -> list[str]:
-        """EXCLUSIVE_NODES already on the graph's domain (`python -m bringup.domain_check`, with
-        the environment the nodes get); [] for a graph without ROS nodes."""
-        if not any(spec.ros for spec in self.profile.nodes):
+        """exclusive_names() already on the graph's domain (`python -m bringup.domain_check`,
+        with the environment the nodes get); [] for a graph without ROS nodes."""
+        names = self.exclusive_names()
+        if not names:
             return []
         result = subprocess.run(
             [self.python, "-m", "bringup.domain_check", "--wait", str(DOMAIN_CHECK_WAIT),
-             *EXCLUSIVE_NODES], env=self.environment(), capture_output=True, text=True,
+             *names], env=self.environment(), capture_output=True, text=True,
             timeout=DOMAIN_CHECK_WAIT + 60, check=False)
         if result.returncode not in (0, 1):
             raise RuntimeError(f"the domain check failed (exit {result.returncode}): "
@@ -231,10 +244,19 @@ class Supervisor:
         except ValueError as e:
             print(f"bringup: error: {e}", file=sys.stderr)
             return 2
+        if self.profile.discovery_range == "SUBNET" and source.startswith("ROS's default"):
+            print("bringup: error: discovery SUBNET on ROS's default domain 0, where every graph "
+                  "of the network that chose none runs: give the domain (--domain ID, the same "
+                  "on every host of this graph)", file=sys.stderr)
+            return 2
         self.prepare()
         self.say(f"profile {self.profile.name}: {len(self.procs)} processes, ROS_DOMAIN_ID "
                  f"{domain} ({source}), discovery {self.profile.discovery_range}, run folder "
                  f"{self.run_dir}")
+        if self.profile.elsewhere:
+            self.say(f"part of the graph: {', '.join(self.profile.elsewhere)} run(s) on another "
+                     "host" + ("" if self.profile.exit_when else
+                               "; this part has no end of its own: it runs until Ctrl-C"))
         for note in self.network_notes():
             self.say(note)
         others = self.occupied()

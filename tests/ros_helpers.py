@@ -59,18 +59,20 @@ def wait_until(cond: Callable[[], Any], timeout: float = 30.0, interval: float =
 class NodeProcess:
     """A node started as `python -m MODULE --ros-args -p k:=v ...`, stopped with SIGINT, then KILL.
 
-    `module` may also be the path of a script (ending in `.py`), run as `python PATH`.
+    `module` may also be the path of a script (ending in `.py`), run as `python PATH`; `prefix`
+    a command that execs it (e.g. `ip netns exec NS`, tests/netns.py).
 
     Output goes to a log file whose text `output()` returns (shown when a test fails).
     """
 
     def __init__(self, module: str, domain_id: int, params: dict[str, Any] | None = None,
-                 args: list[str] | None = None, env: dict[str, str] | None = None):
+                 args: list[str] | None = None, env: dict[str, str] | None = None,
+                 prefix: list[str] = ()):
         self.module = module
         self._log = tempfile.NamedTemporaryFile(  # noqa: SIM115 - lives as long as the process
             "w+", prefix=Path(module).name.replace(".", "_") + "_", suffix=".log", delete=False)
         target = [module] if module.endswith(".py") else ["-m", module]
-        cmd = [sys.executable, *target, *(args or [])]
+        cmd = [*prefix, sys.executable, *target, *(args or [])]
         if params:
             cmd.append("--ros-args")
             for key, value in params.items():

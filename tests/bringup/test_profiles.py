@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -17,6 +18,7 @@ from bringup.profiles import (
     params_document,
     parse_profile,
     ros_parameters,
+    select_nodes,
 )
 from bringup.supervisor import Supervisor
 from tests.bringup.conftest import GRAPH
@@ -184,6 +186,57 @@ def test_bad_configuration_exits_2_with_one_line(args, tmp_path):
     assert result.stderr.startswith("bringup: error: ") and result.stderr.count("\n") == 1, \
         result.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_a_graph_split_over_hosts_starts_its_part_and_checks_the_nodes_it_would_duplicate(
+        tmp_path):
+    full = load_profile(CONFIG_DIR / "real.yaml", run_dir=str(tmp_path))
+    learner = load_profile(CONFIG_DIR / "real.yaml", ["learner.device=cpu"], str(tmp_path),
+                           only=["learner"])
+    robot = load_profile(CONFIG_DIR / "real.yaml", ["env.scene=knob"], str(tmp_path),
+                         exclude=["learner"])
+    assert [n.name for n in learner.nodes] == ["learner"] and learner.exit_when.node == "learner"
+    assert learner.elsewhere == ("hand_driver", "valve_encoder", "tracker", "crane", "recorder",
+                                 "env")
+    assert [n.name for n in robot.nodes] == [n.name for n in full.nodes if n.name != "learner"]
+    assert robot.exit_when is None and robot.elsewhere == ("learner",)
+    assert robot.node("env").parameters["scene"] == "knob"
+    assert Supervisor(full).exclusive_names() == ["mopac_env", "hand_driver", "sim",
+                                                  "mopac_learner"]
+    assert Supervisor(robot).exclusive_names() == ["mopac_env", "hand_driver", "sim"]
+    assert Supervisor(learner).exclusive_names() == ["mopac_learner"]
+    with pytest.raises(ProfileError, match="learner runs on another host"):
+        load_profile(CONFIG_DIR / "real.yaml", ["learner.epochs=3"], str(tmp_path),
+                     exclude=["learner"])
+    with pytest.raises(ProfileError, match="no node 'lerner' in profile 'real'"):
+        select_nodes(full, only=["lerner"])
+    with pytest.raises(ProfileError, match="leaves no node"):
+        select_nodes(full, exclude=[n.name for n in full.nodes])
+    with pytest.raises(ProfileError, match="not both"):
+        select_nodes(full, only=["env"], exclude=["learner"])
+
+
+def test_split_and_subnet_on_the_command_line(tmp_path):
+    def bringup(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "bringup", "real", *args], text=True,
+                              capture_output=True, timeout=60)
+
+    dry = bringup("--except", "learner,tracker", "--dry-run", "--run-dir", str(tmp_path / "a"))
+    assert dry.returncode == 0, dry.stderr
+    started = [line.split(":")[0] for line in dry.stdout.splitlines()[:-1]]
+    assert started == ["hand_driver", "valve_encoder", "crane", "recorder", "env"]
+    snapshot = yaml.safe_load((tmp_path / "a" / "params" / "profile.yaml").read_text())
+    assert snapshot["elsewhere"] == ["tracker", "learner"] and snapshot["exit_when"] is None
+    both = bringup("--only", "learner", "--except", "env", "--dry-run")
+    assert both.returncode == 2 and "not allowed with argument" in both.stderr
+    env = {k: v for k, v in os.environ.items() if k != "ROS_DOMAIN_ID"}
+    default_domain = subprocess.run(
+        [sys.executable, "-m", "bringup", "real", "--only", "learner", "--set",
+         "discovery_range=SUBNET", "--run-dir", str(tmp_path / "b")], env=env, text=True,
+        capture_output=True, timeout=60)
+    assert default_domain.returncode == 2
+    assert "discovery SUBNET on ROS's default domain 0" in default_domain.stderr
+    assert not (tmp_path / "b").exists()  # refused before anything was written or started
 
 
 def test_run_dir_stamp_and_profile_substitution(tmp_path, monkeypatch):

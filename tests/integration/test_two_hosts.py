@@ -1,0 +1,175 @@
+"""The graph split over two hosts: `python -m bringup sim --except learner` (sim, tracker,
+recorder, env) in one network namespace and `--only learner` in another, joined by a veth pair,
+discovery SUBNET on an explicit domain, UDP only: everything between the two crosses the veth.
+The learner on its own host learns valve rotation as on one host, every step of every episode is
+logged on the robot's host, and what crosses is data (observations, actions, transitions,
+status), not weights.
+
+Needs root for the namespaces (tests/netns.py): skipped with its reason elsewhere, a failure
+where MOPAC_REQUIRE_NETNS is set (CI sets it).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from mopac_ros import segments
+from tests.conftest import fresh_domain_id
+from tests.integration.test_sim_graph import random_returns
+from tests.netns import NO_SHARED_MEMORY, TwoHosts, unavailable
+from tests.ros_helpers import NodeProcess, ros_env, wait_until
+
+EPOCHS = int(os.environ.get("TWO_HOST_EPOCHS", "6"))
+GRAPH_TIMEOUT = 2400  # s, like the one-host graph's
+MAX_BYTES_PER_S = 250_000
+"""veth traffic in both directions, discovery included, per wall second; measured ~61 kB/s, most
+of it the sim's /clock (150 messages/s at 3x real time) and the learner's status"""
+LEARNER_ENDPOINTS = {
+    "publishes": {"/mopac/action", "/mopac/learner/status", "/diagnostics", "/rosout",
+                  "/parameter_events"},
+    "subscribes": {"/mopac/observation", "/mopac/transition", "/clock", "/parameter_events"}}
+"""what the learner sends and takes: data and status, no weights (its topics are typed
+std_msgs Float64MultiArray of an action's or a transition's size, and diagnostics)"""
+ENDPOINTS_SCRIPT = """
+import json, sys, time, rclpy
+rclpy.init()
+node = rclpy.create_node("two_host_probe", enable_rosout=False)
+deadline = time.monotonic() + 120
+while "mopac_learner" not in node.get_node_names() and time.monotonic() < deadline:
+    rclpy.spin_once(node, timeout_sec=0.2)
+time.sleep(3.0)  # let endpoint discovery of the found node complete
+ask = {"publishes": node.get_publisher_names_and_types_by_node,
+       "subscribes": node.get_subscriber_names_and_types_by_node}
+print(json.dumps({k: dict(f("mopac_learner", "/")) for k, f in ask.items()}))
+"""
+"""run on the robot's host: the learner's topics as seen across the veth"""
+pytestmark = pytest.mark.timeout(GRAPH_TIMEOUT + 600)
+
+
+@pytest.fixture(scope="module")
+def two_hosts(tmp_path_factory) -> dict:
+    reason = unavailable()
+    if reason:
+        if os.environ.get("MOPAC_REQUIRE_NETNS"):
+            pytest.fail(f"MOPAC_REQUIRE_NETNS is set but {reason}")
+        pytest.skip(reason)
+    base = tmp_path_factory.mktemp("two_hosts")
+    domain = fresh_domain_id()
+    env = ros_env(domain, **NO_SHARED_MEMORY)
+    common = ["--domain", str(domain), "--set", "discovery_range=SUBNET"]
+    with TwoHosts() as hosts:
+        robot = NodeProcess("bringup", domain, env=env, prefix=hosts.prefix("robot"), args=[
+            "sim", "--except", "learner", "--run-dir", str(base / "robot"), *common,
+            "--set", "sim.seed=1", "--set", "sim.camera_rate=2.0"])
+        learner = None
+        try:
+            wait_until(lambda: "started env" in robot.output() or not robot.alive(), 300,
+                       interval=0.5, what="the robot's part to start")
+            assert robot.alive(), robot.output()[-4000:]
+            learner = NodeProcess("bringup", domain, env=env, prefix=hosts.prefix("learner"),
+                                  args=["sim", "--only", "learner", "--run-dir",
+                                        str(base / "learner"), *common,
+                                        "--set", f"learner.epochs={EPOCHS}",
+                                        "--set", "learner.seed=1"])
+            wait_until(lambda: "ready: acting" in learner.output() or not learner.alive(), 600,
+                       interval=0.5, what="the learner to be ready")
+            probe = subprocess.run([*hosts.prefix("robot"), sys.executable, "-c",
+                                    ENDPOINTS_SCRIPT], env=env, capture_output=True, text=True,
+                                   timeout=300, check=False)
+            started = time.monotonic()
+            wait_until(lambda: not learner.alive() or not robot.alive(), GRAPH_TIMEOUT,
+                       interval=1.0, what="the learner's part to finish its epochs")
+            seconds = time.monotonic() - started
+            veth = hosts.veth_bytes("robot")
+            learner_code = learner.stop(timeout=120)
+            robot_code = robot.stop(timeout=180)  # it has no end of its own: Ctrl-C
+        finally:
+            for proc in (learner, robot):
+                if proc is not None:
+                    proc.stop(signal.SIGKILL)
+    return {"robot": base / "robot", "learner": base / "learner", "veth_bytes": veth,
+            "seconds": seconds, "endpoints": probe.stdout, "probe_err": probe.stderr,
+            "robot_code": robot_code, "learner_code": learner_code,
+            "robot_out": robot.output(), "learner_out": learner.output()}
+
+
+def _rows(run: Path) -> list[dict]:
+    with (run / "progress.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_both_parts_start_on_their_host_and_end_in_order(two_hosts):
+    assert two_hosts["learner_code"] == 0, two_hosts["learner_out"][-6000:]
+    assert two_hosts["robot_code"] == 0, two_hosts["robot_out"][-6000:]
+    robot, learner = two_hosts["robot_out"], two_hosts["learner_out"]
+    assert "part of the graph: learner run(s) on another host; this part has no end of its own" \
+        in robot
+    assert "part of the graph: sim, tracker, recorder, env run(s) on another host" in learner
+    assert "discovery SUBNET" in robot and "WARNING: discovery SUBNET: DDS here has no " \
+        "authentication" in learner
+    assert "started learner" not in robot and "started env" not in learner
+
+
+def test_the_learner_on_its_own_host_learns_valve_rotation(two_hosts):
+    rows = _rows(two_hosts["learner"])
+    assert len(rows) == EPOCHS
+    assert not (two_hosts["robot"] / "progress.csv").exists()  # the learner's files are its own
+    if EPOCHS < 6:
+        pytest.skip(f"TWO_HOST_EPOCHS={EPOCHS}: too short a run to learn in")
+    learned = max(float(r["eval/return"]) for r in rows[-3:])
+    baseline = random_returns()
+    margin = baseline.mean() + 2.0 * baseline.std()
+    print(f"random {baseline.mean():.2f} +- {baseline.std():.2f} rad; learned {learned:.2f} rad; "
+          "per epoch " + ", ".join(f"{float(r['eval/return']):.2f}" for r in rows))
+    assert learned > margin, (learned, baseline.mean(), baseline.std())
+
+
+def test_every_step_is_logged_on_the_robot_host_and_the_traffic_is_small(two_hosts):
+    from rosbags.highlevel import AnyReader
+
+    folders = sorted(two_hosts["robot"].glob("mcap_*"))
+    assert len(folders) == 1, folders
+    counts: Counter = Counter()
+    per_episode: Counter = Counter()
+    lengths: dict[int, int] = {}
+    with AnyReader(folders) as reader:
+        for conn, _, raw in reader.messages():
+            counts[conn.topic] += 1
+            if conn.topic == "/mopac/transition":
+                msg = reader.deserialize(raw, conn.msgtype)
+                per_episode[int(segments.from_msg(msg, segments.TRANSITION)["episode"][0])] += 1
+            elif conn.topic == "/mopac/episode":
+                msg = reader.deserialize(raw, conn.msgtype)
+                values = {kv.key: kv.value for kv in msg.values}
+                lengths[int(values["episode"])] = int(values["length"])
+    # the learner's topics came over the veth to the recorder
+    assert counts["/mopac/action"] > 0 and counts["/mopac/learner/status"] > 0, counts
+    assert len(lengths) >= EPOCHS * 7 - 1
+    assert {e: per_episode[e] for e in lengths} == lengths
+    rate = two_hosts["veth_bytes"] / two_hosts["seconds"]
+    print(f"veth: {two_hosts['veth_bytes']} bytes in {two_hosts['seconds']:.0f} s, "
+          f"{rate / 1e3:.1f} kB/s")
+    assert 1_000 < rate < MAX_BYTES_PER_S
+
+
+def test_the_learner_sends_and_takes_data_and_status_only(two_hosts):
+    endpoints = json.loads(two_hosts["endpoints"] or "null")
+    assert endpoints, two_hosts["probe_err"][-3000:]
+    for kind, allowed in LEARNER_ENDPOINTS.items():
+        topics = set(endpoints[kind])
+        assert {"/mopac/action", "/mopac/observation"} & topics  # seen across the veth
+        assert topics <= allowed, (kind, sorted(topics - allowed))
+    types = {t for names in endpoints.values() for types in names.values() for t in types}
+    assert types <= {"std_msgs/msg/Float64MultiArray", "diagnostic_msgs/msg/DiagnosticStatus",
+                     "diagnostic_msgs/msg/DiagnosticArray", "rcl_interfaces/msg/Log",
+                     "rcl_interfaces/msg/ParameterEvent", "rosgraph_msgs/msg/Clock"}, types
