@@ -8,7 +8,7 @@ VENV       ?= .venv
 PY         := $(VENV)/bin/python
 ROS        ?= pip
 TORCH_SPEC ?= torch==2.13.0
-EXTRAS     := $(if $(filter system,$(ROS)),dev,ros,dev)
+EXTRAS     := $(if $(filter system,$(ROS)),,ros,)dev,cluster
 STAMP      := $(VENV)/.installed-$(ROS)
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST

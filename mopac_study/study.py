@@ -11,6 +11,10 @@ One run folder per (task, arm, seed) at OUT/TASK/ARM/seedS, trained by the ordin
 a finished run is skipped, a partial one continues from its checkpoint (Trainer.resume), so an
 interrupted study is continued by running the same command again. After the runs, OUT holds
 summary.csv, summary.md and one learning-curve PNG per task (TASK.png).
+
+`--backend ray` runs every run as a Ray task instead: on a new local Ray of --jobs CPUs, or with
+`--address auto` (or HOST:PORT, ray://HOST:10001) on a cluster, OUT then being on a filesystem
+every node sees (`pip install .[cluster]`; mopac_study/ray_backend.py).
 """
 
 from __future__ import annotations
@@ -239,10 +243,27 @@ def execute(spec: RunSpec, quiet: bool = False) -> str:
     return f"{spec.folder}: {what}, now {trainer.agent.env_steps} steps"
 
 
-def run_study(specs: Sequence[RunSpec], jobs: int = 1) -> list[str]:
-    """Execute every run (`jobs` processes at a time; 1 = in this process, in order)."""
+BACKENDS = ("local", "ray")
+
+
+class BackendUnavailable(ImportError):
+    """A backend's packages are not installed (the message says which extra brings them)."""
+
+
+def run_study(specs: Sequence[RunSpec], jobs: int = 1, backend: str = "local",
+              address: str | None = None) -> list[str]:
+    """Execute every run: `local`, `jobs` processes at a time (1 = in this process, in order);
+    `ray`, as Ray tasks on the cluster at `address` or on a new local Ray of `jobs` CPUs
+    (`ray_backend.run_on_ray`)."""
+    if backend not in BACKENDS or (address is not None and backend != "ray"):
+        raise ValueError(f"backend {backend!r}, address {address!r}: the backends are "
+                         f"{', '.join(BACKENDS)}, and an address is a Ray cluster's")
     for spec in specs:
         run_status(spec)  # refuse a mismatched folder before spending time on the others
+    if backend == "ray":
+        from mopac_study.ray_backend import run_on_ray
+
+        return run_on_ray(specs, jobs, address)
     if jobs <= 1:
         return [print(line, flush=True) or line for line in map(execute, specs)]
     with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
@@ -503,7 +524,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                             "algorithm's runs (--set mbpo:rollout_start_states=100000)")
     tasks.add_argument("--threshold", action="append", default=[], metavar="TASK=VALUE",
                        help="success threshold of a task (overrides the built-in one)")
-    tasks.add_argument("--jobs", type=int, default=1, help="training processes at a time")
+    tasks.add_argument("--jobs", type=int, default=1,
+                       help="training processes at a time (--backend ray without --address: "
+                            "the CPUs of the local Ray)")
+    tasks.add_argument("--backend", choices=BACKENDS, default="local",
+                       help="local: processes on this machine; ray: one Ray task per run")
+    tasks.add_argument("--address", metavar="ADDR",
+                       help="with --backend ray: the Ray cluster's address (auto, HOST:PORT or "
+                            "ray://HOST:10001); OUT must then be on a shared filesystem")
     tasks.add_argument("--summary-only", action="store_true",
                        help="do not train; summarise and plot what the runs have logged")
     rand = sub.add_parser("random", help="returns of random actions (for thresholds)")
@@ -511,6 +539,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     rand.add_argument("--episodes", type=int, default=20)
     rand.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    if args.command == "tasks" and args.address is not None and args.backend != "ray":
+        tasks.error("--address is a Ray cluster's address: it needs --backend ray")
 
     if args.command == "random":
         for name in args.tasks.split(","):
@@ -527,9 +557,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for spec in specs:
             agent_config(spec)
         if not args.summary_only:
-            run_study(specs, args.jobs)
-    except (KeyError, ValueError) as err:
-        raise SystemExit(f"bench: {err.args[0]}") from None
+            run_study(specs, args.jobs, args.backend, args.address)
+    except (KeyError, ValueError, BackendUnavailable) as err:
+        raise SystemExit(f"mopac_study: error: {err.args[0]}") from None
     for path in report(specs, args.out, thresholds):
         print(path)
     return 0
