@@ -15,13 +15,11 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
-from mopac_core.envs import make_env
-from mopac_ros import segments
 from tests.conftest import fresh_domain_id
+from tests.integration.valve_run import assert_learned, logged_episodes, mcap_folder
 from tests.ros_helpers import NodeProcess, ros_env, wait_until
 
 # Epochs of the run; learning is asserted only at the full count (fewer: a quick smoke run of the
@@ -44,22 +42,6 @@ def sim_run(tmp_path_factory) -> Path:
     return run
 
 
-def random_returns(episodes: int = 30, seed: int = 0) -> np.ndarray:
-    """Valve rotation (rad per 50-step episode) of uniformly random actions, same task code."""
-    env = make_env("OpenHandValve-v0")
-    rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
-    returns = []
-    for _ in range(episodes):
-        env.reset()
-        total, done = 0.0, False
-        while not done:
-            _, rew, term, trunc, _ = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
-            total, done = total + rew, term or trunc
-        returns.append(total)
-    return np.array(returns)
-
-
 def test_sim_profile_learns_valve_rotation(sim_run):
     with (sim_run / "progress.csv").open() as f:
         rows = list(csv.DictReader(f))
@@ -67,45 +49,18 @@ def test_sim_profile_learns_valve_rotation(sim_run):
     assert (sim_run / "learning_curve.png").stat().st_size > 10_000
     if EPOCHS < 8:
         pytest.skip(f"SIM_GRAPH_EPOCHS={EPOCHS}: too short a run to learn in")
-    # The policy of one of the last three epochs, over both its deterministic evaluation
-    # episodes, turned the valve further than 97.7 % of single random episodes do. (When in the
-    # last epochs learning takes off varies from run to run with the graph's timing.)
-    learned = max(float(r["eval/return"]) for r in rows[-3:])
-    baseline = random_returns()
-    margin = baseline.mean() + 2.0 * baseline.std()
-    print(f"random {baseline.mean():.2f} +- {baseline.std():.2f} rad; learned {learned:.2f} rad; "
-          "per epoch " + ", ".join(f"{float(r['eval/return']):.2f}" for r in rows))
-    assert learned > margin, (learned, baseline.mean(), baseline.std())
-
-
-def _mcap_folder(run: Path) -> Path:
-    folders = sorted(run.glob("mcap_*"))
-    assert len(folders) == 1, folders
-    return folders[0]
+    assert_learned(rows)
 
 
 def test_the_run_log_opens_with_rosbags_and_mcap_ros2_and_holds_every_step(sim_run):
     from mcap_ros2.reader import read_ros2_messages
-    from rosbags.highlevel import AnyReader
 
-    folder = _mcap_folder(sim_run)
-    counts: Counter = Counter()
-    per_episode: Counter = Counter()
-    lengths: dict[int, int] = {}
-    with AnyReader([folder]) as reader:
-        topics = {c.topic for c in reader.connections}
-        for conn, _, raw in reader.messages():
-            msg = reader.deserialize(raw, conn.msgtype)
-            counts[conn.topic] += 1
-            if conn.topic == "/mopac/transition":
-                per_episode[int(segments.from_msg(msg, segments.TRANSITION)["episode"][0])] += 1
-            elif conn.topic == "/mopac/episode":
-                values = {kv.key: kv.value for kv in msg.values}
-                lengths[int(values["episode"])] = int(values["length"])
+    folder = mcap_folder(sim_run)
+    counts, per_episode, lengths = logged_episodes(folder)
     for topic in ("/mopac/transition", "/mopac/observation", "/mopac/action", "/hand/command",
                   "/hand/joint_states", "/valve/joint_states", "/camera/image_raw",
                   "/object/visible", "/clock", "/mopac/episode", "/mopac/learner/status"):
-        assert counts[topic] > 0, (topic, sorted(topics))
+        assert counts[topic] > 0, (topic, sorted(counts))
     assert len(lengths) >= EPOCHS * 7 - 1
     assert {e: per_episode[e] for e in lengths} == lengths  # every step of every episode logged
 
@@ -124,7 +79,7 @@ def test_the_run_log_opens_with_rosbags_and_mcap_ros2_and_holds_every_step(sim_r
 
 def test_offline_training_on_the_run_warm_starts_the_learner_node(sim_run, tmp_path):
     out = tmp_path / "offline"
-    subprocess.run([sys.executable, "-m", "mopac_ros.offline", "train", str(_mcap_folder(sim_run)),
+    subprocess.run([sys.executable, "-m", "mopac_ros.offline", "train", str(mcap_folder(sim_run)),
                     "--algo", "mopac", "--out", str(out), "--set", "updates_per_step=2",
                     "--set", "rollout_start_states=200"], check=True, timeout=900)
     with (sim_run / "progress.csv").open() as f:

@@ -18,14 +18,12 @@ import signal
 import subprocess
 import sys
 import time
-from collections import Counter
 from pathlib import Path
 
 import pytest
 
-from mopac_ros import segments
 from tests.conftest import fresh_domain_id
-from tests.integration.test_sim_graph import random_returns
+from tests.integration.valve_run import assert_learned, logged_episodes, mcap_folder
 from tests.netns import NO_SHARED_MEMORY, TwoHosts, unavailable
 from tests.ros_helpers import NodeProcess, ros_env, wait_until
 
@@ -126,32 +124,11 @@ def test_the_learner_on_its_own_host_learns_valve_rotation(two_hosts):
     assert not (two_hosts["robot"] / "progress.csv").exists()  # the learner's files are its own
     if EPOCHS < 6:
         pytest.skip(f"TWO_HOST_EPOCHS={EPOCHS}: too short a run to learn in")
-    learned = max(float(r["eval/return"]) for r in rows[-3:])
-    baseline = random_returns()
-    margin = baseline.mean() + 2.0 * baseline.std()
-    print(f"random {baseline.mean():.2f} +- {baseline.std():.2f} rad; learned {learned:.2f} rad; "
-          "per epoch " + ", ".join(f"{float(r['eval/return']):.2f}" for r in rows))
-    assert learned > margin, (learned, baseline.mean(), baseline.std())
+    assert_learned(rows)
 
 
 def test_every_step_is_logged_on_the_robot_host_and_the_traffic_is_small(two_hosts):
-    from rosbags.highlevel import AnyReader
-
-    folders = sorted(two_hosts["robot"].glob("mcap_*"))
-    assert len(folders) == 1, folders
-    counts: Counter = Counter()
-    per_episode: Counter = Counter()
-    lengths: dict[int, int] = {}
-    with AnyReader(folders) as reader:
-        for conn, _, raw in reader.messages():
-            counts[conn.topic] += 1
-            if conn.topic == "/mopac/transition":
-                msg = reader.deserialize(raw, conn.msgtype)
-                per_episode[int(segments.from_msg(msg, segments.TRANSITION)["episode"][0])] += 1
-            elif conn.topic == "/mopac/episode":
-                msg = reader.deserialize(raw, conn.msgtype)
-                values = {kv.key: kv.value for kv in msg.values}
-                lengths[int(values["episode"])] = int(values["length"])
+    counts, per_episode, lengths = logged_episodes(mcap_folder(two_hosts["robot"]))
     # the learner's topics came over the veth to the recorder
     assert counts["/mopac/action"] > 0 and counts["/mopac/learner/status"] > 0, counts
     assert len(lengths) >= EPOCHS * 7 - 1

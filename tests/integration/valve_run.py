@@ -1,0 +1,68 @@
+"""What the valve graph tests read from a run folder: the learned return against random actions,
+and the MCAP log's messages per topic and steps per episode."""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from mopac_core.envs import make_env
+from mopac_ros import segments
+
+
+def random_returns(episodes: int = 30, seed: int = 0) -> np.ndarray:
+    """Valve rotation (rad per 50-step episode) of uniformly random actions, same task code."""
+    env = make_env("OpenHandValve-v0")
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    returns = []
+    for _ in range(episodes):
+        env.reset()
+        total, done = 0.0, False
+        while not done:
+            _, rew, term, trunc, _ = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+            total, done = total + rew, term or trunc
+        returns.append(total)
+    return np.array(returns)
+
+
+def assert_learned(rows: list[dict[str, str]]) -> None:
+    """The policy of one of the last three epochs (progress.csv rows), over its deterministic
+    evaluation episodes, turned the valve further than 97.7 % of single random episodes do (when
+    in the last epochs learning takes off varies from run to run with the graph's timing)."""
+    learned = max(float(r["eval/return"]) for r in rows[-3:])
+    baseline = random_returns()
+    margin = baseline.mean() + 2.0 * baseline.std()
+    print(f"random {baseline.mean():.2f} +- {baseline.std():.2f} rad; learned {learned:.2f} rad; "
+          "per epoch " + ", ".join(f"{float(r['eval/return']):.2f}" for r in rows))
+    assert learned > margin, (learned, baseline.mean(), baseline.std())
+
+
+def mcap_folder(run: Path) -> Path:
+    """The run's one rosbag2 folder."""
+    folders = sorted(run.glob("mcap_*"))
+    assert len(folders) == 1, folders
+    return folders[0]
+
+
+def logged_episodes(folder: Path) -> tuple[Counter, Counter, dict[int, int]]:
+    """Read with rosbags: (messages per topic, transitions per episode id, each episode's length
+    as its /mopac/episode event says)."""
+    from rosbags.highlevel import AnyReader
+
+    counts: Counter = Counter()
+    per_episode: Counter = Counter()
+    lengths: dict[int, int] = {}
+    with AnyReader([folder]) as reader:
+        for conn, _, raw in reader.messages():
+            counts[conn.topic] += 1
+            if conn.topic == "/mopac/transition":
+                msg = reader.deserialize(raw, conn.msgtype)
+                per_episode[int(segments.from_msg(msg, segments.TRANSITION)["episode"][0])] += 1
+            elif conn.topic == "/mopac/episode":
+                msg = reader.deserialize(raw, conn.msgtype)
+                values = {kv.key: kv.value for kv in msg.values}
+                lengths[int(values["episode"])] = int(values["length"])
+    return counts, per_episode, lengths
