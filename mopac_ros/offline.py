@@ -231,6 +231,8 @@ def _parser() -> argparse.ArgumentParser:
     train.add_argument("--task", help="Gymnasium id of the task: agent preset and termination "
                                       "(default: the learner's, the simulated valve)")
     train.add_argument("--seed", type=int, help="(default 0)")
+    train.add_argument("--device", default="cpu",
+                       help="torch device of training: cpu (default), cuda, cuda:N")
     train.add_argument("--resume", action="store_true",
                        help="continue the checkpoint already in --out (any of --algo, --task, "
                             "--seed, --set given must match it)")
@@ -265,7 +267,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             given = {k: getattr(args, k) for k in ("algo", "task", "seed")
                      if getattr(args, k) is not None}
-            cfg = LearnerConfig(run_dir=args.out, overrides=args.set,
+            cfg = LearnerConfig(run_dir=args.out, overrides=args.set, device=args.device,
                                 keep_checkpoint_settings=args.keep_checkpoint_settings, **given)
             asked = [*given, *(["overrides"] if args.set else [])]
             result = train_offline(args.runs, cfg, args.epochs, args.resume, quiet=False,

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+import torch
 
 from mopac_ros import segments
 from mopac_ros.learner.learning import Learner, LearnerConfig
@@ -127,6 +128,14 @@ def test_train_command_errors_clearly(tmp_path):
                           timeout=300)
     assert done.returncode == 2
     assert "no .mcap files" in done.stderr
+    if not torch.cuda.is_available():  # a device torch here cannot use: refused, not CPU
+        run = tmp_path / "run"
+        write_synthetic_run(run, 30)
+        done = subprocess.run([sys.executable, "-m", "mopac_ros.offline", "train", str(run),
+                               "--out", str(tmp_path / "y"), "--device", "cuda"],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 2 and "device 'cuda': this torch" in done.stderr, done.stderr
+        assert not (tmp_path / "y" / "checkpoint.pt").exists()
 
 
 def test_replay_republishes_with_original_timing(ros_domain_id, tmp_path):
