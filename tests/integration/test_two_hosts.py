@@ -39,16 +39,19 @@ LEARNER_ENDPOINTS = {
 """what the learner sends and takes: data and status, no weights (its topics are typed
 std_msgs Float64MultiArray of an action's or a transition's size, and diagnostics)"""
 ENDPOINTS_SCRIPT = """
-import json, sys, time, rclpy
+import json, time, rclpy
 rclpy.init()
 node = rclpy.create_node("two_host_probe", enable_rosout=False)
-deadline = time.monotonic() + 120
-while "mopac_learner" not in node.get_node_names() and time.monotonic() < deadline:
-    rclpy.spin_once(node, timeout_sec=0.2)
-time.sleep(3.0)  # let endpoint discovery of the found node complete
 ask = {"publishes": node.get_publisher_names_and_types_by_node,
        "subscribes": node.get_subscriber_names_and_types_by_node}
-print(json.dumps({k: dict(f("mopac_learner", "/")) for k, f in ask.items()}))
+found, deadline = {}, time.monotonic() + 120
+while time.monotonic() < deadline:  # until the learner and its acting endpoints are discovered
+    rclpy.spin_once(node, timeout_sec=0.2)
+    if "mopac_learner" in node.get_node_names():
+        found = {k: dict(f("mopac_learner", "/")) for k, f in ask.items()}
+        if "/mopac/action" in found["publishes"] and "/mopac/observation" in found["subscribes"]:
+            break
+print(json.dumps(found))
 """
 """run on the robot's host: the learner's topics as seen across the veth"""
 pytestmark = pytest.mark.timeout(GRAPH_TIMEOUT + 600)
