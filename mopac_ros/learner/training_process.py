@@ -156,6 +156,8 @@ class TrainingProcess:
         self._save_count = 0
         self.done = threading.Event()
         self.closed = threading.Event()
+        self._stopping = threading.Event()
+        self.late_transitions = 0
         self._reader = threading.Thread(target=self._read, name="trainer-pipe", daemon=True)
         self._reader.start()
 
@@ -197,8 +199,20 @@ class TrainingProcess:
                               deterministic, self._rng)
 
     def observe(self, segments: Mapping[str, np.ndarray]) -> None:
-        """Queue one transition for the child (it validates, counts rejects in `status`)."""
-        self._send("transition", {k: np.asarray(v) for k, v in segments.items()})
+        """Queue one transition for the child (it validates, counts rejects in `status`). Once
+        the child has stopped (at shutdown, its checkpoint written) a transition still arriving
+        is not trained on: counted in `late_transitions`, the first one logged (the recorder's
+        MCAP log still has them, for offline training)."""
+        if not self._stopping.is_set():
+            try:
+                self._send("transition", {k: np.asarray(v) for k, v in segments.items()})
+                return
+            except (BrokenPipeError, OSError):  # the child exited: shutdown
+                pass
+        self.late_transitions += 1
+        if self.late_transitions == 1:
+            self.log("transitions arriving after the training process stopped are not trained "
+                     "on (the run's MCAP log has them)")
 
     def save(self, timeout: float = 600.0) -> bool:
         """Checkpoint now (after the training call in progress); True once written."""
@@ -209,6 +223,7 @@ class TrainingProcess:
 
     def stop(self, timeout: float = 300.0) -> None:
         """Let the child log, checkpoint, plot and exit; kill it after `timeout` s."""
+        self._stopping.set()
         if self.process.is_alive() and not self.closed.is_set():
             with contextlib.suppress(BrokenPipeError, OSError):
                 self._send("stop")
@@ -218,3 +233,4 @@ class TrainingProcess:
             self.log(f"training process still running after {timeout:.0f} s: killing it")
             self.process.kill()
             self.process.join(10)
+

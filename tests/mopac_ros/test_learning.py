@@ -116,6 +116,10 @@ def test_the_training_process_acts_and_takes_transitions_while_its_child_trains(
     finally:
         process.stop()
     assert (tmp_path / "run" / "checkpoint.pt").exists()
+    # a transition arriving during shutdown, after the child stopped: counted, not raised
+    process.observe({"obs": obs, "action": actions[-1], "reward": 0.0, "next_obs": obs,
+                     "terminated": 0.0, "truncated": 0.0, "step": 0, "episode": 9})
+    assert process.late_transitions == 1
 
 
 def test_resume_continues_with_identical_state(tmp_path):
