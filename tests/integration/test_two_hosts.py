@@ -27,7 +27,7 @@ from tests.integration.valve_run import assert_learned, logged_episodes, mcap_fo
 from tests.netns import NO_SHARED_MEMORY, TwoHosts, unavailable
 from tests.ros_helpers import NodeProcess, ros_env, wait_until
 
-EPOCHS = int(os.environ.get("TWO_HOST_EPOCHS", "6"))
+EPOCHS = int(os.environ.get("TWO_HOST_EPOCHS", "7"))
 GRAPH_TIMEOUT = 2400  # s, like the one-host graph's
 MAX_BYTES_PER_S = 250_000
 """veth traffic in both directions, discovery included, per wall second; measured ~61 kB/s, most
@@ -85,7 +85,8 @@ def two_hosts(tmp_path_factory) -> dict:
             wait_until(lambda: "ready: acting" in learner.output() or not learner.alive(), 600,
                        interval=0.5, what="the learner to be ready")
             probe = subprocess.run([*hosts.prefix("robot"), sys.executable, "-c",
-                                    ENDPOINTS_SCRIPT], env=env, capture_output=True, text=True,
+                                    ENDPOINTS_SCRIPT], capture_output=True, text=True,
+                                   env={**env, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"},
                                    timeout=300, check=False)
             started = time.monotonic()
             wait_until(lambda: not learner.alive() or not robot.alive(), GRAPH_TIMEOUT,

@@ -28,13 +28,14 @@ def local_ray(tmp_path_factory):
     (no token auth, so nothing written to ~/.ray); none of its processes left afterwards."""
     with pytest.MonkeyPatch.context() as env:
         env.setenv("RAY_AUTH_MODE", "disabled")
+        before = _descendants(os.getpid())  # e.g. multiprocessing's resource tracker: not Ray's
         ray.init(address="local", num_cpus=2, include_dashboard=False,
                  logging_level=logging.WARNING, _temp_dir=str(tmp_path_factory.mktemp("ray")))
         try:
             assert ray.util.get_node_ip_address() == "127.0.0.1"
             yield
         finally:
-            started = _descendants(os.getpid())  # the raylet, its workers, the GCS, ...
+            started = _descendants(os.getpid()) - before  # the raylet, its workers, ...
             ray.shutdown()
     assert started and not [pid for pid in started if _alive(pid)]
 
