@@ -29,16 +29,16 @@ def unavailable() -> str:
 
 
 class TwoHosts:
-    """Namespaces `robot` and `learner` (10.231.K.1 and .2 on the veth); deleted on exit."""
+    """Namespaces `robot` and `learner` (10.231.0.1 and .2 on the veth; each pair of namespaces
+    has its own addresses, so pairs of concurrent tests do not collide); deleted on exit."""
 
     HOSTS = ("robot", "learner")
 
     def __init__(self, tag: str | int | None = None):
         tag = str(os.getpid() if tag is None else tag)[-6:]
-        self.k = int(tag) % 250 + 1 if tag.isdigit() else sum(map(ord, tag)) % 250 + 1
         self.ns = {h: f"mopac_{h}_{tag}" for h in self.HOSTS}
         self.veth = {h: f"mq{tag}{h[0]}" for h in self.HOSTS}
-        self.address = {"robot": f"10.231.{self.k}.1", "learner": f"10.231.{self.k}.2"}
+        self.address = {"robot": "10.231.0.1", "learner": "10.231.0.2"}
 
     def __enter__(self) -> TwoHosts:
         reason = unavailable()
