@@ -45,11 +45,16 @@ from ros_support.node import SafeNode, call_service, declare_config, run
 WALL_SENSOR_TIMEOUT = 2.0
 """Seconds of wall time without joint states after which readings count as stale, whatever the
 node's clock says (a dead sim also stops /clock)."""
+ACK_TIMEOUT = 3.0
+"""Seconds the node waits on exit for its reliable subscribers to acknowledge the last
+transitions and episode summaries (a sample lost on the wire is sent again only while its
+publisher exists, and Fast DDS resends after its heartbeat, every 3 s by default)."""
 
 
 class EnvNode(SafeNode):
     """The ports of `EpisodeLoop` (see `episode_loop.EnvPorts`) on ROS topics and services. The
-    driver's command watchdog holds the hand once commands stop: nothing to `make_safe`."""
+    driver's command watchdog holds the hand once commands stop; on exit the node lets the
+    recorder and the learner receive its last steps (`make_safe`)."""
 
     def __init__(self):
         super().__init__("mopac_env")
@@ -93,6 +98,18 @@ class EnvNode(SafeNode):
             JumpThreshold(min_forward=Duration(nanoseconds=1),
                           min_backward=Duration(nanoseconds=-1), on_clock_change=True),
             post_callback=lambda _jump: self._wake())
+
+    def make_safe(self) -> None:
+        """Wait until every reliable subscriber has acknowledged the transitions and episode
+        summaries sent, so none is lost with the publisher (up to ACK_TIMEOUT s each)."""
+        for pub in (self.transition_pub, self.episode_pub):
+            if not pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT)):
+                names = sorted({i.node_name for i in
+                                self.get_subscriptions_info_by_topic(pub.topic_name)})
+                self.get_logger().warning(
+                    f"{pub.topic_name}: not every subscriber ({', '.join(names)}) acknowledged "
+                    f"the last messages within {ACK_TIMEOUT:.0f} s (one that ended unseen "
+                    "counts until its lease runs out); a recording may lack them")
 
     # -- clock --------------------------------------------------------------------------------
     def now(self) -> float:

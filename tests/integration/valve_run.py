@@ -47,6 +47,26 @@ def mcap_folder(run: Path) -> Path:
     return folders[0]
 
 
+def training_steps_per_epoch(folder: Path) -> list[int]:
+    """Read with rosbags: for each evaluation block in the log, how many valid training
+    transitions came before it (what a learner that received them all counts as its env_steps
+    at that epoch's row)."""
+    from rosbags.highlevel import AnyReader
+
+    steps, per_epoch, evaluating = 0, [], False
+    with AnyReader([folder]) as reader:
+        for conn, _, raw in reader.messages():
+            if conn.topic != "/mopac/transition":
+                continue
+            value = segments.from_msg(reader.deserialize(raw, conn.msgtype), segments.TRANSITION)
+            evaluation = bool(value["evaluation"][0])
+            if evaluation and not evaluating:
+                per_epoch.append(steps)
+            evaluating = evaluation
+            steps += int(value["valid"][0] and not evaluation)
+    return per_epoch
+
+
 def logged_episodes(folder: Path) -> tuple[Counter, Counter, dict[int, int]]:
     """Read with rosbags: (messages per topic, transitions per episode id, each episode's length
     as its /mopac/episode event says)."""
