@@ -3,6 +3,7 @@
     python -m mopac_study tasks --tasks valve,knob --algos mopac,mbpo,sac --seeds 3 \
         --steps 2500 --out runs/study [--set key=value ...] [--jobs 1]
     python -m mopac_study random --tasks gaiting --episodes 20
+    python -m mopac_study critic OUT/valve/mbpo/seed0 OUT/valve/sac/seed0
 
 Arms beside the plain algorithms change one setting of one algorithm, for ablations with
 everything else equal: `--arm mpr_off=mopac,mpr.enabled=False --arm mbpo_r08=mbpo,real_ratio=0.8`.
@@ -10,7 +11,8 @@ everything else equal: `--arm mpr_off=mopac,mpr.enabled=False --arm mbpo_r08=mbp
 One run folder per (task, arm, seed) at OUT/TASK/ARM/seedS, trained by the ordinary Trainer:
 a finished run is skipped, a partial one continues from its checkpoint (Trainer.resume), so an
 interrupted study is continued by running the same command again. After the runs, OUT holds
-summary.csv, summary.md and one learning-curve PNG per task (TASK.png).
+summary.csv, summary.md and one learning-curve PNG per task (TASK.png). `critic` prints what
+the critics of finished or partial runs learned from (mopac_study/critic.py).
 
 `--backend ray` runs every run as a Ray task instead: on a new local Ray of --jobs CPUs, or with
 `--address auto` (or HOST:PORT, ray://HOST:10001) on a cluster, OUT then being on a filesystem
@@ -538,6 +540,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     rand.add_argument("--tasks", default="valve,knob,gaiting")
     rand.add_argument("--episodes", type=int, default=20)
     rand.add_argument("--seed", type=int, default=0)
+    critic_cmd = sub.add_parser("critic", help="a run's critic against the rewards and states "
+                                "it learned from (from its checkpoint)")
+    critic_cmd.add_argument("runs", nargs="+", metavar="RUN", help="run folders")
     args = parser.parse_args(argv)
     if args.command == "tasks" and args.address is not None and args.backend != "ray":
         tasks.error("--address is a Ray cluster's address: it needs --backend ray")
@@ -547,6 +552,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             r = random_returns(task_spec(name).env, args.episodes, args.seed)
             print(f"{name}: {len(r)} random episodes: mean {r.mean():.3f} std {r.std():.3f} "
                   f"min {r.min():.3f} p95 {np.percentile(r, 95):.3f} max {r.max():.3f}")
+        return 0
+
+    if args.command == "critic":
+        from mopac_core.checkpoint import CheckpointError
+        from mopac_study import critic
+
+        try:
+            print(critic.table([row for run in args.runs for row in critic.diagnose(run)]))
+        except CheckpointError as err:
+            raise SystemExit(f"mopac_study critic: {err}") from None
         return 0
 
     thresholds = _thresholds(args.threshold)

@@ -1,0 +1,101 @@
+"""What a run's critic learned from, read from its checkpoint: per replay buffer (D_env, and
+D_model for the model-based agents) the rewards, the critic's value at the batch's states and at
+their next states, how sharply it depends on the action, and how far the next states lie from
+any state the environment produced.
+
+    python -m mopac_study critic runs/study/valve/mbpo/seed0 runs/study/valve/sac/seed0
+
+A critic bootstraps its target at next states s'. Real s' are states the env produced and also
+appear as training states; model-predicted s' can lie where no real state is (`s'_distance`),
+and there Q is extrapolation. When most of a batch comes from D_model that extrapolation can
+carry Q far above any return the rewards allow (`q` against `reward_scale`), the policy then
+follows the critic's error, and the temperature rises to hold the entropy target against a
+critic that is steep in the action (`q_action_spread`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+BATCH = 4096
+"""states sampled from each buffer"""
+ACTIONS = 32
+"""random actions per state for the action spread of Q"""
+SPREAD_STATES = 512
+"""states the action spread is measured at"""
+
+
+def nearest_distance(points: torch.Tensor, reference: torch.Tensor, scale: torch.Tensor
+                     ) -> torch.Tensor:
+    """[n] Euclidean distance of each of points [n, d] to its nearest row of reference [m, d]
+    other than itself (rows equal to the point are skipped: a real s' is the next
+    transition's s), both divided by `scale` [d] first (per-dimension standard deviations)."""
+    p, r = points / scale, reference / scale
+    distances = [torch.cdist(chunk, r) for chunk in p.split(1024)]
+    return torch.cat([d.masked_fill(d == 0.0, math.inf).min(1).values for d in distances])
+
+
+def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
+    """One row per buffer of the run in `run` (its checkpoint.pt): `buffer`, `size`,
+    `reward_mean`, `reward_std`, `reward_scale` (mean |r| / (1 - gamma): the size of a return
+    those rewards make), `q` (mean min_j Q_j(s, a~pi(s))), `q_next_minus_q` (mean of
+    min_j Qbar_j(s', a'~pi(s')) - Q(s, a~pi(s)) per transition), `q_action_spread` (mean over
+    states of the standard deviation of Q(s, a) over uniform random actions), `entropy`
+    (-mean log pi(a~|s)), `s'_distance` (median distance of s' to the nearest other D_env state,
+    in D_env standard deviations per dimension: for D_env the spacing of real states, for
+    D_model how far predictions lie from them), `s'_outside` (share of s' with a coordinate
+    outside the range of every state and next state in D_env), and the run's `alpha` and `real_ratio`."""
+    from mopac_core.trainer import Trainer
+
+    agent = Trainer.resume(run, quiet=True).agent
+    sac, rng = agent.sac, np.random.default_rng(seed)
+    buffers = {"env": agent.env_buffer}
+    model_buffer = getattr(agent, "model_buffer", None)
+    if model_buffer is not None and len(model_buffer):
+        buffers["model"] = model_buffer
+    states = agent.env_buffer.all().obs
+    scale = states.std(0).clamp_min(1e-6)
+    real = torch.cat([states, agent.env_buffer.all().next_obs])
+    low, high = real.min(0).values, real.max(0).values
+    reference = states[torch.from_numpy(rng.permutation(len(states))[:BATCH])]
+    rows = []
+    for name, buffer in buffers.items():
+        batch = buffer.sample(min(BATCH, len(buffer)), rng)
+        with torch.no_grad():
+            act, logp = sac.policy(batch.obs)
+            q = sac.q(batch.obs, act).min(0).values
+            next_act, _ = sac.policy(batch.next_obs)
+            q_next = sac.q_target(batch.next_obs, next_act).min(0).values
+            obs = batch.obs[:SPREAD_STATES].repeat_interleave(ACTIONS, 0)
+            random_act = torch.rand(len(obs), act.shape[1]) * 2.0 - 1.0
+            spread = sac.q(obs, random_act).min(0).values.view(-1, ACTIONS).std(1)
+            distance = nearest_distance(batch.next_obs, reference, scale)
+            outside = ((batch.next_obs < low) | (batch.next_obs > high)).any(1)
+        reward = batch.rew.ravel()
+        rows.append({
+            "run": str(run), "buffer": f"D_{name}", "size": len(buffer),
+            "alpha": sac.alpha, "real_ratio": float(getattr(agent, "real_ratio", 1.0)),
+            "reward_mean": float(reward.mean()), "reward_std": float(reward.std()),
+            "reward_scale": float(reward.abs().mean()) / (1.0 - sac.cfg.gamma),
+            "q": float(q.mean()), "q_next_minus_q": float((q_next - q).mean()),
+            "q_action_spread": float(spread.mean()), "entropy": float(-logp.mean()),
+            "s'_distance": float(distance.median()), "s'_outside": float(outside.float().mean())})
+    return rows
+
+
+COLUMNS = ("buffer", "size", "alpha", "real_ratio", "reward_mean", "reward_std", "reward_scale",
+           "q", "q_next_minus_q", "q_action_spread", "entropy", "s'_distance", "s'_outside")
+
+
+def table(rows: Sequence[dict[str, float | str]]) -> str:
+    """The rows as a Markdown table, one line per run and buffer."""
+    lines = ["| run | " + " | ".join(COLUMNS) + " |", "|" + "---|" * (len(COLUMNS) + 1)]
+    for r in rows:
+        cells = [f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]) for c in COLUMNS]
+        lines.append(f"| {r['run']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)

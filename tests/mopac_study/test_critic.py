@@ -1,0 +1,60 @@
+"""`python -m mopac_study critic`: a run's critic against the rewards and states it learned from,
+per buffer, read from the checkpoint; a folder without one is refused in one line."""
+
+import subprocess
+import sys
+
+import torch
+
+from mopac_study import critic
+
+TINY = ["--set", "random_steps=50", "--set", "epoch_length=50", "--set", "model_train_freq=50",
+        "--set", "rollout_start_states=64", "--set", "updates_per_step=1",
+        "--set", "model.max_epochs=2", "--set", "sac.hidden=(32,32)", "--eval-episodes", "1"]
+
+
+def _train(run, algo: str) -> None:
+    subprocess.run([sys.executable, "-m", "mopac_core", "train", "--env", "InvertedPendulum-v5",
+                    "--algo", algo, "--steps", "150", "--out", str(run), *TINY],
+                   check=True, capture_output=True, timeout=600)
+
+
+def test_nearest_distance_skips_the_point_itself_and_scales_each_dimension():
+    reference = torch.tensor([[0.0, 0.0], [2.0, 0.0], [0.0, 10.0]])
+    points = torch.tensor([[0.0, 0.0], [1.0, 5.0]])
+    scale = torch.tensor([1.0, 10.0])
+    # scaled, the reference is (0, 0), (2, 0), (0, 1): (0, 0) itself is skipped, so its nearest
+    # is (0, 1) at 1 (unscaled it would be (2, 0)); (1, 5) -> (1, 0.5): nearest (0, 0) or (0, 1)
+    distance = critic.nearest_distance(points, reference, scale)
+    assert torch.allclose(distance, torch.tensor([1.0, 1.25 ** 0.5]))
+
+
+def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
+    mbpo, sac = tmp_path / "mbpo", tmp_path / "sac"
+    _train(mbpo, "mbpo")
+    _train(sac, "sac")
+    rows = critic.diagnose(mbpo) + critic.diagnose(sac)
+    assert [(r["run"], r["buffer"]) for r in rows] == [
+        (str(mbpo), "D_env"), (str(mbpo), "D_model"), (str(sac), "D_env")]
+    env, model, sac_env = rows
+    assert env["size"] == 150 and model["size"] > 0 and env["real_ratio"] == 0.05
+    assert sac_env["real_ratio"] == 1.0
+    for row in rows:
+        values = [row[c] for c in critic.COLUMNS if isinstance(row[c], float)]
+        assert all(v == v and abs(v) < 1e6 for v in values), row
+    # every real state lies inside the range of the real states; D_env rewards are the env's
+    assert env["s'_outside"] == 0.0 and sac_env["s'_outside"] == 0.0
+    # InvertedPendulum-v5 pays 1 a step, 0 on the step that falls: |r| = r, gamma 0.99
+    assert 0.5 < env["reward_mean"] <= 1.0
+    assert abs(env["reward_scale"] - env["reward_mean"] / 0.01) < 1e-3
+    assert 0.0 < env["s'_distance"] < 10.0
+
+    out = subprocess.run([sys.executable, "-m", "mopac_study", "critic", str(mbpo)],
+                         capture_output=True, text=True, timeout=300, check=True).stdout
+    assert out.splitlines()[0].startswith("| run | buffer | size | alpha |")
+    assert f"| {mbpo} | D_model |" in out
+
+    missing = subprocess.run([sys.executable, "-m", "mopac_study", "critic", str(tmp_path)],
+                             capture_output=True, text=True, timeout=300)
+    assert missing.returncode == 1 and "no such checkpoint" in missing.stderr
+    assert "Traceback" not in missing.stderr
