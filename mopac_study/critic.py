@@ -49,7 +49,8 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
     (-mean log pi(a~|s)), `s'_distance` (median distance of s' to the nearest other D_env state,
     in D_env standard deviations per dimension: for D_env the spacing of real states, for
     D_model how far predictions lie from them), `s'_outside` (share of s' with a coordinate
-    outside the range of every state and next state in D_env), and the run's `alpha` and `real_ratio`."""
+    outside the range of every state and next state in D_env), and the run's `alpha` and
+    `real_ratio`."""
     from mopac_core.trainer import Trainer
 
     agent = Trainer.resume(run, quiet=True).agent

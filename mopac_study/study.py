@@ -278,8 +278,8 @@ def run_study(specs: Sequence[RunSpec], jobs: int = 1, backend: str = "local",
 def final_evaluation(spec: RunSpec, episodes: int = FINAL_EPISODES,
                      seed: int = FINAL_SEED) -> np.ndarray | None:
     """Returns [episodes] of deterministic episodes of the run's final policy, each from a fresh
-    start (`reset(seed=seed + i)`: the scene restarted, on the valve a random start angle, then
-    the env's own start of an episode), so a policy that turns the valve only from some angles
+    start (`reset(seed=seed + i)`: the scene restarted, the hand open at rest, on the valve a
+    random start angle), so a policy that turns the valve only from some angles
     is measured over many, not stuck at one (None when the run has no checkpoint). Cached in the
     run folder's eval_final.json for that checkpoint; the run folder is otherwise only read."""
     from mopac_core import checkpoint
