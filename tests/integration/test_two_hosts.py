@@ -5,8 +5,9 @@ The learner on its own host trains on every step the robot's host sends, every s
 episode is logged on the robot's host, and what crosses is data (observations, actions,
 transitions, status), not weights. That the graph learns is the one-host test's
 (test_sim_graph.py): the learner's code is the same, only the transport differs, and a learning
-run here would be a second one beside it in the suite (a 7-epoch run over the veth learned,
-9.09 and 3.88 rad at epoch 6 in two runs against random 0.17 +- 0.87).
+run here would be a second one beside it in the suite. `TWO_HOST_EPOCHS=7` makes this one a
+learning run too, asserted as there (two 7-epoch runs over the veth learned: 9.09 and 3.88 rad
+at epoch 6 against random 0.17 +- 0.87).
 
 Needs root for the namespaces (tests/netns.py): skipped with its reason elsewhere, a failure
 where MOPAC_REQUIRE_NETNS is set (CI sets it).
@@ -26,11 +27,19 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import fresh_domain_id
-from tests.integration.valve_run import logged_episodes, mcap_folder, training_steps_per_epoch
+from tests.integration.valve_run import (
+    assert_learned,
+    logged_episodes,
+    mcap_folder,
+    training_steps_per_epoch,
+)
 from tests.netns import NO_SHARED_MEMORY, TwoHosts, unavailable
 from tests.ros_helpers import NodeProcess, ros_env, wait_until
 
 EPOCHS = int(os.environ.get("TWO_HOST_EPOCHS", "2"))
+LEARNING_EPOCHS = 6
+"""from this many epochs on (TWO_HOST_EPOCHS=7: ~20 min) the test also asserts that the learner
+learned, as the one-host test does"""
 GRAPH_TIMEOUT = 2400  # s, like the one-host graph's
 MAX_BYTES_PER_S = 250_000
 """veth traffic in both directions, discovery included, per wall second; measured ~61 kB/s, most
@@ -134,6 +143,8 @@ def test_the_learner_on_its_own_host_trains_on_every_step_the_robot_sent(two_hos
     assert sent[-1] >= EPOCHS * 250 * 0.9  # 5 training episodes of 50 steps per epoch, acted on
     for r in rows[1:]:  # the model and SAC trained on them (the first epoch may be warm-up)
         assert all(float(r[k]) == float(r[k]) for k in ("model/train_loss", "sac/q_loss")), r
+    if EPOCHS >= LEARNING_EPOCHS:
+        assert_learned(rows)
 
 
 def test_every_step_is_logged_on_the_robot_host_and_the_traffic_is_small(two_hosts):
