@@ -77,6 +77,8 @@ def main(argv: list[str] | None = None) -> int:
         trainer = Trainer(cfg, agent_cfg)
     print(f"training {trainer.cfg.algo} on {trainer.cfg.env} for {trainer.cfg.steps} steps "
           f"-> {trainer.out}", flush=True)
+    if hasattr(trainer.agent, "precision"):
+        print(trainer.agent.precision, flush=True)
     trainer.run()
     return 0
 

@@ -16,6 +16,7 @@ The environment always sees the agent's own policy (or planner): MPR only makes 
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -25,6 +26,7 @@ import torch
 from mopac_core.buffers import ReplayBuffer, sample_mixed
 from mopac_core.checkpoint import Fields, Part, Parts
 from mopac_core.config import AgentConfig, rollout_horizon, schedule_value
+from mopac_core.device import mpr_precision
 from mopac_core.ensemble import ProbabilisticEnsemble
 from mopac_core.model_rollout import ModelEnv, Rollout, policy_rollout
 from mopac_core.mppi import MPPIPlanner
@@ -260,12 +262,18 @@ class MBPOAgent(ModelBasedSACAgent):
 
 
 class MoPACAgent(ModelBasedSACAgent):
-    """Model predictive rollouts with the target value network as terminal value."""
+    """Model predictive rollouts with the target value network as terminal value. `precision`
+    says whether they run in bfloat16 (`mpr.bf16`, resolved for this CPU)."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: AgentConfig, termination: TerminationFn,
+                 seed: int = 0):
+        super().__init__(obs_dim, act_dim, cfg, termination, seed)
+        bf16, self.precision = mpr_precision(cfg.mpr.bf16)
+        self._mpr = dataclasses.replace(cfg.mpr, bf16=bf16)
 
     def _rollout(self, start_obs: torch.Tensor) -> tuple[Rollout, dict[str, float]]:
         return model_predictive_rollouts(self.model_env, self.sac.policy, self.sac.terminal_value,
-                                         start_obs, self.horizon, self.cfg.sac.gamma,
-                                         self.cfg.mpr)
+                                         start_obs, self.horizon, self.cfg.sac.gamma, self._mpr)
 
 
 class MBRLAgent(_ModelBased, Agent):

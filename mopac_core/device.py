@@ -1,4 +1,6 @@
-"""The torch device training runs on: `cpu` (the default) or an accelerator torch here has.
+"""The torch device training runs on: `cpu` (the default) or an accelerator torch here has; and
+the precision of model predictive rollouts (`mpr.bf16`: float32, bfloat16, or bfloat16 only
+where the CPU computes it natively).
 
 On `cpu` nothing is changed. Another device becomes this process's default device
 (`torch.set_default_device`), so networks, buffers' batches and every tensor training makes live
@@ -38,3 +40,31 @@ def select_device(name: str) -> torch.device:
     if device.type != "cpu":
         torch.set_default_device(device)
     return device
+
+
+BF16_SETTINGS = (False, True, "auto")
+"""`mpr.bf16`: float32; bfloat16 autocast; bfloat16 only where the CPU has it natively"""
+
+
+def native_bf16() -> bool:
+    """True when this CPU computes bfloat16 natively (AMX tiles or AVX512-BF16), as torch's CPU
+    dispatch detects it. ValueError when this torch cannot tell."""
+    try:
+        return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
+    except AttributeError:
+        raise ValueError(f"torch {torch.__version__} cannot tell whether this CPU has native "
+                         "bfloat16: set mpr.bf16 to True or False") from None
+
+
+def mpr_precision(setting: bool | str) -> tuple[bool, str]:
+    """(whether MPR runs in bfloat16, a line saying which and why) for `mpr.bf16` = `setting`, one
+    of BF16_SETTINGS. Without native support a bfloat16 autocast is emulated and much slower
+    (docs/benchmarks/study.md), so `auto` picks float32 there. ValueError for another value."""
+    if not (setting is True or setting is False or setting == "auto"):
+        raise ValueError(f"mpr.bf16 must be False, True or 'auto', not {setting!r}")
+    if setting == "auto":
+        if native_bf16():
+            return True, "MPR precision: bfloat16 (mpr.bf16=auto: native bfloat16 on this CPU)"
+        return False, "MPR precision: float32 (mpr.bf16=auto: no native bfloat16 on this CPU)"
+    name = "bfloat16" if setting else "float32"
+    return setting, f"MPR precision: {name} (mpr.bf16={setting})"

@@ -53,9 +53,12 @@ class MPRConfig:
     mean_model: bool = False
     """evaluate the samples and replay a_MPR with each member's mean prediction, so the weights
     rank actions rather than the model's sampling noise, which the replay would not draw again"""
-    bf16: bool = False
-    """run model, policy and value in bfloat16 (CPU autocast; AMX makes the rollouts ~2x faster
-    on this machine, docs/benchmarks/study.md), everything kept and stored in float32"""
+    bf16: bool | str = False
+    """run model, policy and value in bfloat16 (CPU autocast), everything kept and stored in
+    float32; "auto": bfloat16 only where the CPU has it natively (AMX or AVX512-BF16:
+    `device.mpr_precision`). AMX made the rollouts ~2x faster on a Xeon that has it; emulated, a
+    bfloat16 step was ~27x slower (docs/benchmarks/study.md). Off by default: equal learning in
+    bfloat16 is not yet shown"""
     chunk: int = 250
     """start states evaluated per batched pass (chunk * K rows; ~250 keeps the activations in
     the allocator's cache instead of fresh pages, measured fastest in bench/bench_model.py)"""

@@ -96,6 +96,8 @@ class Learner:
             cfg.obs_dim, cfg.act_dim = task_dims(cfg.task)
         self.agent: Agent = make_agent(cfg.obs_dim, cfg.act_dim, agent_cfg,
                                        termination_fn(cfg.task), cfg.seed)
+        if not quiet and hasattr(self.agent, "precision"):
+            print(self.agent.precision, flush=True)
         self.run_dir = Path(cfg.run_dir)
         self.metrics: dict[str, float] = {}
         self.rejected = 0

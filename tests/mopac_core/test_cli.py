@@ -27,6 +27,7 @@ def test_train_resume_and_plot(tmp_path):
     stdout = _run("train", "--env", "InvertedPendulum-v5", "--algo", "mopac", "--steps", "100",
                   "--out", str(run), *TINY).stdout
     assert "epoch   2 | steps 100/100" in stdout
+    assert "MPR precision: float32 (mpr.bf16=False)" in stdout
     assert (run / "checkpoint.pt").stat().st_size > 0
     assert json.loads((run / "config.json").read_text())["agent"]["mpr"]["num_samples"] == 4
 
