@@ -41,11 +41,13 @@ def nearest_distance(points: torch.Tensor, reference: torch.Tensor, scale: torch
 
 
 def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
-    """One row per buffer of the run in `run` (its checkpoint.pt): `buffer`, `size`,
+    """One row per buffer of the run in `run` (its checkpoint.pt; the same rows for the same
+    `seed`): `buffer`, `size`,
     `reward_mean`, `reward_std`, `reward_scale` (mean |r| / (1 - gamma): the size of a return
     those rewards make), `q` (mean min_j Q_j(s, a~pi(s))), `q_next_minus_q` (mean of
-    min_j Qbar_j(s', a'~pi(s')) - Q(s, a~pi(s)) per transition), `q_action_spread` (mean over
-    states of the standard deviation of Q(s, a) over uniform random actions), `entropy`
+    min_j Qbar_j(s', a'~pi(s')) - Q(s, a~pi(s)) over the transitions that do not terminate),
+    `q_action_spread` (mean over states of the standard deviation of Q(s, a) over uniform random
+    actions), `entropy`
     (-mean log pi(a~|s)), `s'_distance` (median distance of s' to the nearest other D_env state,
     in D_env standard deviations per dimension: for D_env the spacing of real states, for
     D_model how far predictions lie from them), `s'_outside` (share of s' with a coordinate
@@ -67,7 +69,9 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
     rows = []
     for name, buffer in buffers.items():
         batch = buffer.sample(min(BATCH, len(buffer)), rng)
-        with torch.no_grad():
+        live = batch.done.ravel() == 0  # a terminal s' bootstraps nothing
+        with torch.no_grad(), torch.random.fork_rng():
+            torch.manual_seed(seed)  # the policy's samples and the random actions
             act, logp = sac.policy(batch.obs)
             q = sac.q(batch.obs, act).min(0).values
             next_act, _ = sac.policy(batch.next_obs)
@@ -83,7 +87,7 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
             "alpha": sac.alpha, "real_ratio": float(getattr(agent, "real_ratio", 1.0)),
             "reward_mean": float(reward.mean()), "reward_std": float(reward.std()),
             "reward_scale": float(reward.abs().mean()) / (1.0 - sac.cfg.gamma),
-            "q": float(q.mean()), "q_next_minus_q": float((q_next - q).mean()),
+            "q": float(q.mean()), "q_next_minus_q": float((q_next - q)[live].mean()),
             "q_action_spread": float(spread.mean()), "entropy": float(-logp.mean()),
             "s'_distance": float(distance.median()), "s'_outside": float(outside.float().mean())})
     return rows

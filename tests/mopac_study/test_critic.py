@@ -34,6 +34,7 @@ def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
     _train(mbpo, "mbpo")
     _train(sac, "sac")
     rows = critic.diagnose(mbpo) + critic.diagnose(sac)
+    assert critic.diagnose(mbpo) == rows[:2]  # the same rows for the same seed
     assert [(r["run"], r["buffer"]) for r in rows] == [
         (str(mbpo), "D_env"), (str(mbpo), "D_model"), (str(sac), "D_env")]
     env, model, sac_env = rows
