@@ -42,10 +42,6 @@ def select_device(name: str) -> torch.device:
     return device
 
 
-BF16_SETTINGS = (False, True, "auto")
-"""`mpr.bf16`: float32; bfloat16 autocast; bfloat16 only where the CPU has it natively"""
-
-
 def native_bf16() -> bool:
     """True when this CPU computes bfloat16 natively (AMX tiles or AVX512-BF16), as torch's CPU
     dispatch detects it. ValueError when this torch cannot tell."""
@@ -57,9 +53,10 @@ def native_bf16() -> bool:
 
 
 def mpr_precision(setting: bool | str) -> tuple[bool, str]:
-    """(whether MPR runs in bfloat16, a line saying which and why) for `mpr.bf16` = `setting`, one
-    of BF16_SETTINGS. Without native support a bfloat16 autocast is emulated and much slower
-    (docs/benchmarks/study.md), so `auto` picks float32 there. ValueError for another value."""
+    """(whether MPR runs in bfloat16, a line saying which and why) for `mpr.bf16` = `setting`:
+    False (float32), True (bfloat16 autocast) or "auto" (bfloat16 only where native). Without
+    native support a bfloat16 autocast is emulated and much slower (docs/benchmarks/study.md),
+    so `auto` picks float32 there. ValueError for another value."""
     if not (setting is True or setting is False or setting == "auto"):
         raise ValueError(f"mpr.bf16 must be False, True or 'auto', not {setting!r}")
     if setting == "auto":

@@ -171,9 +171,9 @@ def replay(run_dir: str | Path, rate: float = 1.0, topics: Sequence[str] | None 
     have a subscriber (so nothing is published into the void).
     """
     import rclpy
-    from rclpy.duration import Duration
 
     from mopac_ros.recorder.recorder_node import message_class, rclpy_qos
+    from ros_support.node import wait_for_acks
 
     if rate <= 0:
         raise ValueError(f"rate must be > 0, not {rate}")
@@ -203,8 +203,7 @@ def replay(run_dir: str | Path, rate: float = 1.0, topics: Sequence[str] | None 
                 time.sleep(delay)
             pubs[msg.topic].publish(msg.data)
             count += 1
-        for pub in pubs.values():  # let reliable subscribers receive the last messages
-            pub.wait_for_all_acked(Duration(seconds=5))
+        wait_for_acks(node, list(pubs.values()), 5.0)  # reliable subscribers get the last ones
         node.get_logger().info(f"replayed {count} messages of {len(chosen)} topics")
     finally:
         node.destroy_node()

@@ -61,10 +61,11 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
     model_buffer = getattr(agent, "model_buffer", None)
     if model_buffer is not None and len(model_buffer):
         buffers["model"] = model_buffer
-    states = agent.env_buffer.all().obs
+    real = agent.env_buffer.all()
+    states = real.obs
     scale = states.std(0).clamp_min(1e-6)
-    real = torch.cat([states, agent.env_buffer.all().next_obs])
-    low, high = real.min(0).values, real.max(0).values
+    every = torch.cat([states, real.next_obs])
+    low, high = every.min(0).values, every.max(0).values
     reference = states[torch.from_numpy(rng.permutation(len(states))[:BATCH])]
     rows = []
     for name, buffer in buffers.items():

@@ -9,7 +9,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 import rclpy
@@ -17,10 +17,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.callback_groups import CallbackGroup
 from rclpy.client import Client
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 
 from ros_support.executor import BackgroundExecutor, PoolExecutor
@@ -120,6 +122,20 @@ def call_service(client: Client, request: Any, timeout: float,
         for future in futures:
             if not future.done():
                 client.remove_pending_request(future)
+
+
+def wait_for_acks(node: Node, publishers: Sequence[Publisher], timeout: float) -> None:
+    """Let every reliable subscriber acknowledge what `publishers` sent (up to `timeout` s each),
+    so nothing is lost with them: a sample lost on the wire is resent only while its publisher
+    exists. A topic not acknowledged in time is logged with the subscribers known on it (one that
+    ended unseen counts until its lease runs out)."""
+    for pub in publishers:
+        if not pub.wait_for_all_acked(Duration(seconds=timeout)):
+            names = sorted({i.node_name for i in node.get_subscriptions_info_by_topic(
+                pub.topic_name)})
+            node.get_logger().warning(
+                f"{pub.topic_name}: not every subscriber ({', '.join(names)}) acknowledged the "
+                f"last messages within {timeout:g} s; they may lack them")
 
 
 def _ignore_signals() -> None:

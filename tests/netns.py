@@ -29,8 +29,9 @@ def unavailable() -> str:
 
 
 class TwoHosts:
-    """Namespaces `robot` and `learner` (10.231.0.1 and .2 on the veth; each pair of namespaces
-    has its own addresses, so pairs of concurrent tests do not collide); deleted on exit."""
+    """Namespaces `robot` and `learner` (10.231.0.1 and .2 on the veth: the same addresses in
+    every pair, each pair being a network of its own, so concurrent pairs do not collide);
+    deleted on exit."""
 
     HOSTS = ("robot", "learner")
 

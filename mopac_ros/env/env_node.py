@@ -40,15 +40,15 @@ from mopac_ros.env.episodes import EnvConfig, EpisodeRecord, LatencyStats, Senso
 from mopac_ros.segments import SegmentError
 from mopac_ros.tasks import MOTOR_NAMES, SensorReading
 from ros_support import topics
-from ros_support.node import SafeNode, call_service, declare_config, run
+from ros_support.node import SafeNode, call_service, declare_config, run, wait_for_acks
 
 WALL_SENSOR_TIMEOUT = 2.0
 """Seconds of wall time without joint states after which readings count as stale, whatever the
 node's clock says (a dead sim also stops /clock)."""
 ACK_TIMEOUT = 3.0
 """Seconds the node waits on exit for its reliable subscribers to acknowledge the last
-transitions and episode summaries (a sample lost on the wire is sent again only while its
-publisher exists, and Fast DDS resends after its heartbeat, every 3 s by default)."""
+transitions and episode summaries (Fast DDS resends a lost sample after its heartbeat, every 3 s
+by default)."""
 
 
 class EnvNode(SafeNode):
@@ -100,16 +100,9 @@ class EnvNode(SafeNode):
             post_callback=lambda _jump: self._wake())
 
     def make_safe(self) -> None:
-        """Wait until every reliable subscriber has acknowledged the transitions and episode
-        summaries sent, so none is lost with the publisher (up to ACK_TIMEOUT s each)."""
-        for pub in (self.transition_pub, self.episode_pub):
-            if not pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT)):
-                names = sorted({i.node_name for i in
-                                self.get_subscriptions_info_by_topic(pub.topic_name)})
-                self.get_logger().warning(
-                    f"{pub.topic_name}: not every subscriber ({', '.join(names)}) acknowledged "
-                    f"the last messages within {ACK_TIMEOUT:.0f} s (one that ended unseen "
-                    "counts until its lease runs out); a recording may lack them")
+        """Let the recorder and the learner acknowledge the last transitions and episode
+        summaries before the publishers go (`wait_for_acks`, up to ACK_TIMEOUT s each)."""
+        wait_for_acks(self, (self.transition_pub, self.episode_pub), ACK_TIMEOUT)
 
     # -- clock --------------------------------------------------------------------------------
     def now(self) -> float:

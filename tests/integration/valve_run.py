@@ -47,42 +47,47 @@ def mcap_folder(run: Path) -> Path:
     return folders[0]
 
 
-def training_steps_per_epoch(folder: Path) -> list[int]:
-    """Read with rosbags: for each evaluation block in the log, how many valid training
-    transitions came before it (what a learner that received them all counts as its env_steps
-    at that epoch's row)."""
+DECODED = ("/mopac/transition", "/mopac/episode")
+
+
+def _messages(folder: Path):
+    """(topic, message) of every message in the run's MCAP folder, read with rosbags; the
+    message deserialised for the topics in DECODED, else None."""
     from rosbags.highlevel import AnyReader
 
-    steps, per_epoch, evaluating = 0, [], False
     with AnyReader([folder]) as reader:
         for conn, _, raw in reader.messages():
-            if conn.topic != "/mopac/transition":
-                continue
-            value = segments.from_msg(reader.deserialize(raw, conn.msgtype), segments.TRANSITION)
-            evaluation = bool(value["evaluation"][0])
-            if evaluation and not evaluating:
-                per_epoch.append(steps)
-            evaluating = evaluation
-            steps += int(value["valid"][0] and not evaluation)
+            yield conn.topic, (reader.deserialize(raw, conn.msgtype)
+                               if conn.topic in DECODED else None)
+
+
+def training_steps_per_epoch(folder: Path) -> list[int]:
+    """For each evaluation block in the log, how many valid training transitions came before it
+    (what a learner that received them all counts as its env_steps at that epoch's row)."""
+    steps, per_epoch, evaluating = 0, [], False
+    for topic, msg in _messages(folder):
+        if topic != "/mopac/transition":
+            continue
+        value = segments.from_msg(msg, segments.TRANSITION)
+        evaluation = bool(value["evaluation"][0])
+        if evaluation and not evaluating:
+            per_epoch.append(steps)
+        evaluating = evaluation
+        steps += int(value["valid"][0] and not evaluation)
     return per_epoch
 
 
 def logged_episodes(folder: Path) -> tuple[Counter, Counter, dict[int, int]]:
-    """Read with rosbags: (messages per topic, transitions per episode id, each episode's length
-    as its /mopac/episode event says)."""
-    from rosbags.highlevel import AnyReader
-
+    """(messages per topic, transitions per episode id, each episode's length as its
+    /mopac/episode event says)."""
     counts: Counter = Counter()
     per_episode: Counter = Counter()
     lengths: dict[int, int] = {}
-    with AnyReader([folder]) as reader:
-        for conn, _, raw in reader.messages():
-            counts[conn.topic] += 1
-            if conn.topic == "/mopac/transition":
-                msg = reader.deserialize(raw, conn.msgtype)
-                per_episode[int(segments.from_msg(msg, segments.TRANSITION)["episode"][0])] += 1
-            elif conn.topic == "/mopac/episode":
-                msg = reader.deserialize(raw, conn.msgtype)
-                values = {kv.key: kv.value for kv in msg.values}
-                lengths[int(values["episode"])] = int(values["length"])
+    for topic, msg in _messages(folder):
+        counts[topic] += 1
+        if topic == "/mopac/transition":
+            per_episode[int(segments.from_msg(msg, segments.TRANSITION)["episode"][0])] += 1
+        elif topic == "/mopac/episode":
+            values = {kv.key: kv.value for kv in msg.values}
+            lengths[int(values["episode"])] = int(values["length"])
     return counts, per_episode, lengths
