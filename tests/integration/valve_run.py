@@ -28,16 +28,24 @@ def random_returns(episodes: int = 30, seed: int = 0) -> np.ndarray:
     return np.array(returns)
 
 
-def assert_learned(rows: list[dict[str, str]]) -> None:
-    """The policy of one of the last three epochs (progress.csv rows), over its deterministic
-    evaluation episodes, turned the valve further than 97.7 % of single random episodes do (when
-    in the last epochs learning takes off varies from run to run with the graph's timing)."""
+def learning(rows: list[dict[str, str]]) -> tuple[bool, str]:
+    """(whether the run learned, a line saying what it did): whether the policy of one of the last
+    three epochs (progress.csv rows), over its deterministic evaluation episodes, turned the valve
+    further than 97.7 % of single random episodes do (when in the last epochs learning takes off
+    varies from run to run with the graph's timing)."""
     learned = max(float(r["eval/return"]) for r in rows[-3:])
     baseline = random_returns()
     margin = baseline.mean() + 2.0 * baseline.std()
-    print(f"random {baseline.mean():.2f} +- {baseline.std():.2f} rad; learned {learned:.2f} rad; "
-          "per epoch " + ", ".join(f"{float(r['eval/return']):.2f}" for r in rows))
-    assert learned > margin, (learned, baseline.mean(), baseline.std())
+    line = (f"random {baseline.mean():.2f} +- {baseline.std():.2f} rad; learned {learned:.2f} rad; "
+            "per epoch " + ", ".join(f"{float(r['eval/return']):.2f}" for r in rows))
+    return learned > margin, line
+
+
+def assert_learned(rows: list[dict[str, str]]) -> None:
+    """The run learned (`learning`)."""
+    learned, line = learning(rows)
+    print(line)
+    assert learned, line
 
 
 def mcap_folder(run: Path) -> Path:
