@@ -203,8 +203,12 @@ def replay(run_dir: str | Path, rate: float = 1.0, topics: Sequence[str] | None 
                 time.sleep(delay)
             pubs[msg.topic].publish(msg.data)
             count += 1
+            last = (time.monotonic(), msg.log_time_ns)
         wait_for_acks(node, list(pubs.values()), 5.0)  # reliable subscribers get the last ones
-        node.get_logger().info(f"replayed {count} messages of {len(chosen)} topics")
+        spans = "" if start is None else (
+            f" in {last[0] - start[0]:.3f} s (recorded over "
+            f"{(last[1] - start[1]) * 1e-9:.3f} s, rate {rate:g})")
+        node.get_logger().info(f"replayed {count} messages of {len(chosen)} topics{spans}")
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
