@@ -260,7 +260,7 @@ class EnvNode(SafeNode):
 
     def publish_diagnostics(self) -> None:
         loop, gate = self.loop, self.loop.gate
-        message = loop.operator_message() or self.stale()
+        message = loop.operator_message() or self.stale() or loop.stall_message
         level = DiagnosticStatus.WARN if message else DiagnosticStatus.OK
         torque = {None: "unknown", True: "on", False: "off"}[gate.torque]
         status = DiagnosticStatus(
@@ -269,6 +269,7 @@ class EnvNode(SafeNode):
             values=[KeyValue(key=k, value=str(v)) for k, v in
                     {**loop.counts, **self.counts, "step": loop.step_id,
                      "last_end_reason": loop.last_reason, "estop": gate.estop, "torque": torque,
+                     "stalled_episodes": loop.stalled_episodes,
                      "clipped_actions": loop.action_map.clipped,
                      **self.latency.summary()}.items()])
         msg = DiagnosticArray(status=[status])

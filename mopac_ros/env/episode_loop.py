@@ -27,6 +27,7 @@ from mopac_ros.tasks import (
     ActionMap,
     SensorReading,
     TaskStep,
+    ValveTask,
     make_task,
 )
 
@@ -120,6 +121,8 @@ class EpisodeLoop:
         self.counts = {"missed_actions": 0, "episodes": 0, "interrupted_episodes": 0,
                        "transitions": 0}
         self.last_reason = ""
+        self.stalled_episodes = 0  # in a row (valve and knob: `stall_episodes`)
+        self.stall_message = ""  # while they are at least `stall_episodes`
 
     def run(self) -> None:
         """Episodes until `episodes` are done or the ports stop running."""
@@ -256,6 +259,7 @@ class EpisodeLoop:
                                  "evaluation": float(record.evaluation)},
                                 start + self.cfg.action_timeout)
         valid = action is not None
+        before = goals
         if valid:
             goals = self.action_map.goals(action, goals)
             action = np.clip(action, -1.0, 1.0)  # what was executed (the map clips too)
@@ -274,7 +278,8 @@ class EpisodeLoop:
             "evaluation": float(record.evaluation), "valid": float(valid)})
         self.counts["transitions"] += 1
         self.learner.sent += int(valid and not record.evaluation)
-        record.add(result.reward, valid)
+        # goal travel within the episode (the move from the home pose says nothing of a stall)
+        record.add(result.reward, valid, float(np.abs(goals - before).sum()) if t else 0.0)
         return result.observation, goals, result
 
     def finish_episode(self, record: EpisodeRecord) -> None:
@@ -290,3 +295,26 @@ class EpisodeLoop:
             self.log.info(text)
         else:
             self.log.warning(text)
+        self.watch_stall(record)
+
+    def watch_stall(self, record: EpisodeRecord) -> None:
+        """Valve and knob: count the episodes in a row that moved the hand but not the valve
+        (`stall_episodes`); warn once when they reach the count, say so when the valve moves."""
+        if not self.cfg.stall_episodes or not isinstance(self.task, ValveTask):
+            return
+        if record.goal_travel < self.cfg.stall_hand_travel:
+            return  # the hand hardly moved: says nothing about the valve
+        if record.reward_travel >= self.cfg.stall_travel:
+            if self.stall_message:
+                self.log.info(f"the valve turns again ({record.reward_travel:.2f} rad in "
+                              f"episode {record.episode})")
+            self.stalled_episodes, self.stall_message = 0, ""
+            return
+        self.stalled_episodes += 1
+        if self.stalled_episodes == self.cfg.stall_episodes:
+            self.stall_message = (
+                f"valve stalled: {self.stalled_episodes} episodes in a row moved the hand's goals "
+                f">= {self.cfg.stall_hand_travel:g} rad but turned the valve < "
+                f"{self.cfg.stall_travel:g} rad (jammed valve, slipped coupling, dead encoder, "
+                "or fingers resting on it)")
+            self.log.warning(self.stall_message)

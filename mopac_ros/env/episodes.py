@@ -70,6 +70,15 @@ class EnvConfig:
     transition (the paper's robot protocol: training after each epoch)"""
     training_timeout: float = 1800.0
     """longest wait (s, wall clock) for the learner at an epoch end"""
+    stall_episodes: int = 3
+    """valve and knob: warn when this many episodes in a row moved the hand's goals at least
+    `stall_hand_travel` but turned the valve less than `stall_travel` (a jammed valve, a slipped
+    coupling or a dead encoder; in the sim, fingers resting on the spokes); 0 = no check"""
+    stall_travel: float = 0.3
+    """valve travel (rad, summed |change| over an episode's steps) below which an episode stalled"""
+    stall_hand_travel: float = 2.0
+    """goal travel (rad, summed |change| over motors and the steps after an episode's first) an
+    episode needs to count as stalled: a hand that hardly moved did not try to turn the valve"""
 
 
 @dataclass(frozen=True)
@@ -100,10 +109,16 @@ class EpisodeRecord:
     episode_return: float = 0.0
     missed_actions: int = 0
     end_reason: str = ""
+    reward_travel: float = 0.0
+    """sum of |reward| (on the valve and the knob: the valve's travel, rad)"""
+    goal_travel: float = 0.0
+    """sum over steps after the first and over motors of |goal change| (rad)"""
 
-    def add(self, reward: float, valid: bool) -> None:
+    def add(self, reward: float, valid: bool, goal_change: float = 0.0) -> None:
         self.steps += 1
         self.episode_return += reward
+        self.reward_travel += abs(reward)
+        self.goal_travel += goal_change
         self.missed_actions += 0 if valid else 1
 
     def summary(self) -> dict[str, str]:

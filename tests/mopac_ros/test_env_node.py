@@ -229,3 +229,33 @@ def test_after_an_estop_or_torque_loss_the_env_waits_for_the_operator(ros_domain
             assert all(_values(st)["torque"] == "off" for st in _status(diagnostics, "sim")[seen:])
             assert len(transitions) == held
             assert env.alive() and sim.alive()
+
+
+def test_a_stall_shows_as_a_warning_on_the_diagnostics(ros_domain_id):
+    """The loop's stall watch (tested in test_episode_loop.py) reaches /diagnostics: with
+    `stall_travel` above anything the valve can turn in an episode, a hand that swings its goals
+    end to end is reported stalled after `stall_episodes`, as a WARN with the count."""
+    with RosProbe(ros_domain_id) as probe:
+        diagnostics = probe.collect("/diagnostics", DiagnosticArray, 100)
+        probe.collect("/mopac/transition", Float64MultiArray, 100)  # the env waits for a listener
+        action_pub = probe.node.create_publisher(Float64MultiArray, "/mopac/action", 100)
+
+        def swing(msg):
+            step = int(segments.from_msg(msg)["step"][0])
+            action_pub.publish(_action([1.0 if step % 2 else -1.0] * 4, step))
+
+        probe.node.create_subscription(Float64MultiArray, "/mopac/observation", swing, 100)
+
+        def stalled():
+            statuses = _status(diagnostics, "mopac_env")
+            return statuses and statuses[-1].message.startswith("valve stalled: 2 episodes")
+
+        with NodeProcess("mopac_ros.sim", ros_domain_id, SIM), \
+                NodeProcess("mopac_ros.env", ros_domain_id,
+                            {**ENV, "episodes": 0, "stall_episodes": 2,
+                             "stall_travel": 1000.0}) as env:
+            wait_until(stalled, 240, what="a stall on /diagnostics")
+            last = _status(diagnostics, "mopac_env")[-1]
+            assert last.level == DiagnosticStatus.WARN
+            assert int(_values(last)["stalled_episodes"]) >= 2
+            assert "valve stalled" in env.output()

@@ -48,6 +48,7 @@ class World:
         self.time = 0.0
         self.stale_reason = ""
         self.valve_offset = 0.0  # rad added to the valve reading
+        self.valve_speed = VALVE_SPEED  # rad/s
         self.connected = True
         self.reset_failure = ""
         self.on_idle: list[Callable[[], object]] = []
@@ -80,8 +81,8 @@ class World:
     def reading(self) -> SensorReading:
         return SensorReading(time=self.time, motor_position=self.commands[-1].copy(),
                              motor_velocity=np.zeros(4), motor_effort=np.zeros(4),
-                             valve_angle=VALVE_SPEED * self.time + self.valve_offset,
-                             valve_velocity=VALVE_SPEED)
+                             valve_angle=self.valve_speed * self.time + self.valve_offset,
+                             valve_velocity=self.valve_speed)
 
     def learner_connected(self) -> bool:
         return self.connected
@@ -338,3 +339,38 @@ def test_a_reset_refused_for_an_estop_counts_as_an_interruption():
     loop.run()
     assert world.ended() == [(0, False, 0, "interrupted: e-stop (reset failed: e-stop)"),
                              (1, False, 4, "time limit")]
+
+
+def test_a_valve_that_stops_turning_while_the_hand_moves_is_reported_once_until_it_turns_again():
+    """Episodes of 4 steps whose actions swing the goals end to end (23.4 rad of goal travel
+    after the first step's move from home): three in a row with the valve still give one
+    warning, kept as the diagnostics' message; the valve turning again in the fifth clears it.
+    A hand that stands still never counts, however still the valve is."""
+    swing = np.array([1.0, 1.0, 1.0, 1.0])
+
+    def policy(obs: dict) -> np.ndarray:
+        if obs["episode"] == 4 and world.valve_speed == 0.0:  # it turns from here on
+            world.valve_speed, world.valve_offset = VALVE_SPEED, -VALVE_SPEED * world.time
+        return swing if obs["step"] % 2 == 0 else -swing
+
+    world = World(policy)
+    world.valve_speed = 0.0
+    loop = make_loop(world, episodes=5, eval_episodes=0)
+    stall_messages = []
+    loop.finish_episode = lambda record, finish=loop.finish_episode: (
+        finish(record), stall_messages.append(loop.stall_message))
+    loop.run()
+    warnings = [m for level, m in loop.log.lines if level == "warning"]
+    assert len(warnings) == 1 and warnings[0].startswith("valve stalled: 3 episodes in a row")
+    assert stall_messages == ["", "", warnings[0], warnings[0], ""]
+    # three end-to-end swings (twist 1.2, spools 3 x 2.2) after the move from home
+    assert world.episodes[0].goal_travel == pytest.approx(3 * 7.8)
+    assert [r.reward_travel for r in world.episodes[:4]] == [0.0] * 4
+    assert loop.stalled_episodes == 0
+    assert loop.log.lines[-1] == ("info", "the valve turns again (0.40 rad in episode 4)")
+
+    still = World(lambda obs: GOOD)  # to one pose from home, then held: no goal travel
+    still.valve_speed = 0.0
+    loop = make_loop(still, episodes=4, eval_episodes=0)
+    loop.run()
+    assert loop.stalled_episodes == 0 and not [m for lv, m in loop.log.lines if lv == "warning"]
