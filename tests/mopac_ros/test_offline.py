@@ -160,8 +160,9 @@ def test_replay_republishes_with_original_timing(ros_domain_id, tmp_path):
             np.testing.assert_array_equal(got[name], want[name])
     paced = (n - 1) * DT_NS * 1e-9 / rate
     # the replay's own clock: sleeping to each message's time can only make it later, never early
+    # (the log gives it to the millisecond)
     published = float(play.output().split(f"replayed {n} messages of 1 topics in ")[1].split()[0])
-    assert paced <= published < paced + 30.0, play.output()
+    assert paced - 1e-3 <= published < paced + 30.0, play.output()
     # and the pacing shows on the wire (loosely: a loaded machine may deliver a burst late)
     span = received[-1][0] - received[0][0]
     assert span >= 0.5 * paced, ("not paced on the wire", span, paced)
