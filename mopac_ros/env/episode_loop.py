@@ -122,7 +122,6 @@ class EpisodeLoop:
                        "transitions": 0}
         self.last_reason = ""
         self.stalled_episodes = 0  # in a row (valve and knob: `stall_episodes`)
-        self.stall_message = ""  # while they are at least `stall_episodes`
 
     def run(self) -> None:
         """Episodes until `episodes` are done or the ports stop running."""
@@ -297,6 +296,17 @@ class EpisodeLoop:
             self.log.warning(text)
         self.watch_stall(record)
 
+    @property
+    def stall_message(self) -> str:
+        """The warning while `stall_episodes` or more episodes in a row stalled, else ''."""
+        n = self.cfg.stall_episodes
+        if not n or self.stalled_episodes < n:
+            return ""
+        return (f"valve stalled: {n} episodes in a row moved the hand's goals >= "
+                f"{self.cfg.stall_hand_travel:g} rad but turned the valve < "
+                f"{self.cfg.stall_travel:g} rad (jammed valve, slipped coupling, dead encoder, "
+                "or fingers resting on it)")
+
     def watch_stall(self, record: EpisodeRecord) -> None:
         """Valve and knob: count the episodes in a row that moved the hand but not the valve
         (`stall_episodes`); warn once when they reach the count, say so when the valve moves."""
@@ -308,13 +318,8 @@ class EpisodeLoop:
             if self.stall_message:
                 self.log.info(f"the valve turns again ({record.reward_travel:.2f} rad in "
                               f"episode {record.episode})")
-            self.stalled_episodes, self.stall_message = 0, ""
+            self.stalled_episodes = 0
             return
         self.stalled_episodes += 1
         if self.stalled_episodes == self.cfg.stall_episodes:
-            self.stall_message = (
-                f"valve stalled: {self.stalled_episodes} episodes in a row moved the hand's goals "
-                f">= {self.cfg.stall_hand_travel:g} rad but turned the valve < "
-                f"{self.cfg.stall_travel:g} rad (jammed valve, slipped coupling, dead encoder, "
-                "or fingers resting on it)")
             self.log.warning(self.stall_message)

@@ -9,7 +9,6 @@ the tests read what it left in the run folder.
 
 from __future__ import annotations
 
-import csv
 import os
 import subprocess
 import sys
@@ -20,7 +19,13 @@ import pytest
 import yaml
 
 from tests.conftest import fresh_domain_id
-from tests.integration.valve_run import assert_learned, learning, logged_episodes, mcap_folder
+from tests.integration.valve_run import (
+    assert_learned,
+    learning,
+    logged_episodes,
+    mcap_folder,
+    progress,
+)
 from tests.ros_helpers import NodeProcess, ros_env, wait_until
 
 # Epochs of the run; learning is asserted only at the full count (fewer: a quick smoke run of the
@@ -40,11 +45,6 @@ def run_graph(run: Path, seed: int) -> Path:
                             timeout=GRAPH_TIMEOUT, check=False)
     assert result.returncode == 0, result.stdout[-6000:] + result.stderr[-3000:]
     return run
-
-
-def progress(run: Path) -> list[dict[str, str]]:
-    with (run / "progress.csv").open() as f:
-        return list(csv.DictReader(f))
 
 
 @pytest.fixture(scope="module")

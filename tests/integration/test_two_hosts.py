@@ -15,14 +15,12 @@ where MOPAC_REQUIRE_NETNS is set (CI sets it).
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
@@ -31,6 +29,7 @@ from tests.integration.valve_run import (
     assert_learned,
     logged_episodes,
     mcap_folder,
+    progress,
     training_steps_per_epoch,
 )
 from tests.netns import NO_SHARED_MEMORY, TwoHosts, unavailable
@@ -117,11 +116,6 @@ def two_hosts(tmp_path_factory) -> dict:
             "robot_out": robot.output(), "learner_out": learner.output()}
 
 
-def _rows(run: Path) -> list[dict]:
-    with (run / "progress.csv").open() as f:
-        return list(csv.DictReader(f))
-
-
 def test_both_parts_start_on_their_host_and_end_in_order(two_hosts):
     assert two_hosts["learner_code"] == 0, two_hosts["learner_out"][-6000:]
     assert two_hosts["robot_code"] == 0, two_hosts["robot_out"][-6000:]
@@ -135,7 +129,7 @@ def test_both_parts_start_on_their_host_and_end_in_order(two_hosts):
 
 
 def test_the_learner_on_its_own_host_trains_on_every_step_the_robot_sent(two_hosts):
-    rows = _rows(two_hosts["learner"])
+    rows = progress(two_hosts["learner"])
     assert len(rows) == EPOCHS
     assert not (two_hosts["robot"] / "progress.csv").exists()  # the learner's files are its own
     sent = training_steps_per_epoch(mcap_folder(two_hosts["robot"]))[:EPOCHS]

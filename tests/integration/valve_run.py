@@ -3,6 +3,7 @@ and the MCAP log's messages per topic and steps per episode."""
 
 from __future__ import annotations
 
+import csv
 from collections import Counter
 from pathlib import Path
 
@@ -26,6 +27,12 @@ def random_returns(episodes: int = 30, seed: int = 0) -> np.ndarray:
             total, done = total + rew, term or trunc
         returns.append(total)
     return np.array(returns)
+
+
+def progress(run: Path) -> list[dict[str, str]]:
+    """The rows of a learner run folder's progress.csv."""
+    with (run / "progress.csv").open() as f:
+        return list(csv.DictReader(f))
 
 
 def learning(rows: list[dict[str, str]]) -> tuple[bool, str]:
