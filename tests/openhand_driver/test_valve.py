@@ -33,18 +33,22 @@ def test_unwrapped_angle_follows_several_turns_both_ways(valve_bus):
     assert valve.setup() is None
     start = emulator.servo(1).position
     first = valve.read(time.monotonic()).angle
-    for speed in (3 * COUNTS_PER_REV, -4 * COUNTS_PER_REV):  # 3 turns/s, then 4 turns/s back
+    # 3 turns/s until 2.5 turns up, then 4 turns/s back to 1.5 turns below the start: the turns
+    # are conditions, not durations, so a loaded machine only makes the test slower
+    for speed, bound in ((3 * COUNTS_PER_REV, 5 * math.pi), (-4 * COUNTS_PER_REV, -3 * math.pi)):
         with emulator.lock:
             emulator.servo(1).external_velocity = speed
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.0:
-            valve.read(time.monotonic())
-            time.sleep(0.02)
+
+        def reached(bound: float = bound, speed: float = speed) -> bool:
+            angle = _true_angle(emulator, start)
+            return valve.read(time.monotonic()) is not None and (angle - bound) * speed > 0
+
+        wait_until(reached, 30, 0.02, "the valve to turn")
     with emulator.lock:
         emulator.servo(1).external_velocity = 0.0
     reading = valve.read(time.monotonic())
     turned = _true_angle(emulator, start)
-    assert turned < -2 * math.pi  # it went more than a turn below the start
+    assert turned < -3 * math.pi
     assert reading.angle - first == pytest.approx(turned, abs=0.01)
 
 
