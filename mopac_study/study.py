@@ -51,21 +51,22 @@ class Task:
 # of the simulated hand (returns are rad of object rotation per 50-step episode).
 TASKS: dict[str, Task] = {
     "valve": Task("OpenHandValve-v0", 4.0,
-                  "scripted twist gait 5.2-11.5 rad over 5 seeds; random actions: max 1.98 rad "
-                  "over 40 episodes (`random`): 4.0 is twice the best random episode and below "
-                  "every scripted one"),
+                  "scripted twist gait 10.9-13.8 rad over 5 seeds; random actions: max 1.63 rad "
+                  "over 40 episodes (`random`): 4.0 is over twice the best random episode and "
+                  "below every scripted one"),
     "knob": Task("OpenHandKnob-v0", 1.5,
-                 "scripted twist gait 2.66 rad; random actions: max |return| 0.37 rad over 40 "
-                 "episodes (`random`): 1.5 is four times the best random episode and about "
+                 "scripted twist gait 2.92 rad; random actions: max |return| 0.42 rad over 40 "
+                 "episodes (`random`): 1.5 is over three times the best random episode and about "
                  "half of the scripted gait"),
     "gaiting": Task("OpenHandGaiting-v0", 2.0,
                     "scripted finger gait 5.8 rad; random actions: mean 0.05, std 0.47, max "
                     "1.18 rad over 100 episodes (`random --seed 1000`): 2.0 rad is above every "
                     "random episode and ~4 std of one"),
 }
-"""Measured on the sim with the servos' back-EMF (2026-12-17); on the faster sim before it the
-thresholds were the same (valve scripted 7.1-7.7, random max 2.57; knob 3.1 / 0.49; gaiting
-random max 1.38)."""
+"""Measured on the scenes with the valve and knob at 0.405 m (2026-12-18, after the finger-trap
+fix); the thresholds are those fixed before: on the scenes 15 mm lower, valve scripted 5.2-11.5,
+random max 1.98; knob 2.66 / 0.37 (with the servos' back-EMF), and on the faster sim before it
+valve 7.1-7.7 / 2.57, knob 3.1 / 0.49, gaiting random max 1.38."""
 
 _T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
         2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086)

@@ -73,7 +73,7 @@ class EnvConfig:
     stall_episodes: int = 3
     """valve and knob: warn when this many episodes in a row moved the hand's goals at least
     `stall_hand_travel` but turned the valve less than `stall_travel` (a jammed valve, a slipped
-    coupling or a dead encoder; in the sim, fingers resting on the spokes); 0 = no check"""
+    coupling or a dead encoder, or fingers resting on the spokes); 0 = no check"""
     stall_travel: float = 0.3
     """valve travel (rad, summed |change| over an episode's steps) below which an episode stalled"""
     stall_hand_travel: float = 2.0

@@ -55,10 +55,10 @@ def sim_run(tmp_path_factory) -> Path:
 @pytest.mark.timeout(2 * GRAPH_TIMEOUT + 600)
 def test_sim_profile_learns_valve_rotation(sim_run, tmp_path_factory):
     """A run of the graph is one random draw (the graph's timing decides which policy acts on
-    which step), and a draw can fail for a reason of its own: in one CI run the fingers came to
-    rest on top of the valve's spokes in the first episode (the valve scene's known defect,
-    docs/simulation.md) and from the second on the valve travelled 0.0-0.3 rad per episode
-    under the same seeded random actions that turned it 7-13 rad in other runs. So a failed
+    which step), and a draw can fail for a reason of its own: in one CI run, on the valve scene
+    before its finger-trap fix (docs/simulation.md), the fingers came to rest on top of the
+    spokes in the first episode and from the second on the valve travelled 0.0-0.3 rad per
+    episode under the same seeded random actions that turned it 7-13 rad in other runs. So a failed
     first draw is followed by a second one with other seeds, and the test fails when both fail
     to learn: with independent draws it fails a working learner with the square of one draw's
     failure rate, a learner that learns nothing every time."""

@@ -63,6 +63,37 @@ def test_valve_does_not_creep_under_its_breakaway_torque(scene):
     assert sim.read().valve_angle - start > 0.1
 
 
+def _turn_under_twice_the_breakaway(sim: HandSim) -> float:
+    """How far (rad) the valve turns in 1 s under twice its breakaway torque."""
+    dof = sim.model.joint("valve").dofadr[0]
+    start = sim.read().valve_angle
+    sim.data.qfrc_applied[dof] = 2.0 * sim.model.dof_frictionloss[dof]
+    sim.step(1.0)
+    sim.data.qfrc_applied[dof] = 0.0
+    return sim.read().valve_angle - start
+
+
+@pytest.mark.parametrize("close", [1.4, 2.0, 2.2])
+@pytest.mark.parametrize("scene", ["valve", "knob"])
+def test_an_opened_hand_leaves_the_valve_free_after_any_grasp(scene, close):
+    """No finger trap: fingers closed on the valve (or knob) and opened again must not stay
+    resting on it. At 12 angles across a spoke period, turntable at 0 and 0.6 rad: close all
+    fingers to `close`, open them, and the valve turns under twice its breakaway torque as far
+    as the untouched valve does. (On the scenes before the fix, 15 mm lower, closed to 2.0 or
+    2.2: the valve's median turned 0.3 rad of the free 0.51, some 0.02; the knob 0.13.)"""
+    free = _turn_under_twice_the_breakaway(HandSim(scene, seed=0))
+    for twist in (0.0, 0.6):
+        for angle in np.linspace(0.0, 2 * np.pi / 5, 12, endpoint=False):
+            sim = HandSim(scene, seed=0)
+            sim.data.qpos[sim.model.joint("valve").qposadr[0]] = angle
+            sim.set_goals([twist, close, close, close])
+            sim.step(2.0)
+            sim.set_goals([twist, 0.0, 0.0, 0.0])
+            sim.step(2.0)
+            turned = _turn_under_twice_the_breakaway(sim)
+            assert turned == pytest.approx(free, rel=0.05), (twist, angle, turned, free)
+
+
 def twist_gait(sim: HandSim, close: float, cycles: int, dt: float = 0.2) -> float:
     """Open-loop grasp-twist-release-return gait with the power pair; the valve's rotation."""
     start = sim.read().valve_angle

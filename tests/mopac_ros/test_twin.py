@@ -83,13 +83,13 @@ def test_torque_off_frees_the_joints_and_the_current_limit_bounds_the_force(valv
     hand.setup()
     hand.enable(True, clock.now)
     hand.command(["pair"], [2.0], clock.now)
-    run(twin, clock, 0.3, lambda: hand.cycle(clock.now))
+    run(twin, clock, 0.8, lambda: hand.cycle(clock.now))  # the pair closes onto the valve, stalls
     pair = twin.sim.model.actuator("pair").id
     limit = 0.5 * 4.1 / 2.3  # N·m: 0.5 A through the torque constant
-    # the motor torque (the drive less the back-EMF) at the limit while the pair closes; the
-    # drive's range is set from the speed at the start of each twin step, hence 10 %
-    assert twin.sim.read().motor_velocity[MOTOR_NAMES.index("pair")] > 0.5
-    assert twin.sim.motor_torque()[MOTOR_NAMES.index("pair")] == pytest.approx(limit, rel=0.1)
+    i = MOTOR_NAMES.index("pair")
+    assert abs(twin.sim.read().motor_velocity[i]) < 0.2
+    assert twin.sim.read().motor_position[i] < 1.5  # short of its goal: blocked
+    assert twin.sim.motor_torque()[i] == pytest.approx(limit, rel=0.05)
     hand.enable(False, clock.now)
     run(twin, clock, 0.5, lambda: hand.cycle(clock.now))
     assert twin.sim.data.actuator_force[pair] == 0.0

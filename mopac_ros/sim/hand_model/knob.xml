@@ -1,5 +1,6 @@
 <!-- Round knob below the hand on the same geared hinge as the penta-valve: nothing to push
-     against, so the fingers must grasp it and turn it by friction. -->
+     against, so the fingers must grasp it and turn it by friction. At the valve's height: lower
+     (0.39 m) fully closed fingers curled over its top and, opened, stayed resting on it. -->
 <mujoco model="model_q_knob">
   <include file="hand.xml"/>
   <include file="stage.xml"/>
@@ -11,7 +12,7 @@
     </default>
   </default>
   <worldbody>
-    <body name="valve" pos="0 0 0.39" childclass="valve">
+    <body name="valve" pos="0 0 0.405" childclass="valve">
       <joint name="valve"/>
       <geom name="knob" type="cylinder" size="0.024 0.014" mass="0.04"/>
       <geom type="box" size="0.02 0.003 0.0015" pos="0 0 -0.0145" contype="0" conaffinity="0"
