@@ -46,10 +46,10 @@ nodes:
       run_dir: ${run_dir}      # checkpoint, progress.csv, learning_curve.png
       task: OpenHandValve-v0
       algo: mopac
-      epochs: 8
+      epochs: 12
       # Short-budget robot settings (the paper's 50-step episodes, 5 per epoch, MPR horizon
       # 2 -> 5) with 10 instead of 20 gradient steps per env step and 2,000 instead of 10,000
-      # MPR start states: learns the valve in ~5 epochs, ~1-2 min of training per epoch on 2 cores.
+      # MPR start states: learning takes off at epochs ~7-8, ~2-3 min per epoch on 2 cores.
       overrides: [updates_per_step=10, rollout_start_states=2000]
       train_when_idle: 2.0       # s without data: train while the env holds at epoch ends (the
                                  # paper's protocol); longer than any gap within an epoch

@@ -28,10 +28,11 @@ from tests.integration.valve_run import (
 )
 from tests.ros_helpers import NodeProcess, ros_env, wait_until
 
-# Epochs of the run; learning is asserted only at the full count (fewer: a quick smoke run of the
-# graph, the log and offline training while developing).
-EPOCHS = int(os.environ.get("SIM_GRAPH_EPOCHS", "8"))
-GRAPH_TIMEOUT = 2400  # s; ~8 min on an idle 2-core machine, ~20 min with other jobs beside it
+# Epochs of the run; learning is asserted from 8 on (fewer: a quick smoke run of the graph, the
+# log and offline training while developing). On the valve scene since its finger-trap fix the
+# graph's learning took off at epochs 7-8 in two draws (4-6 before), so the test runs 10.
+EPOCHS = int(os.environ.get("SIM_GRAPH_EPOCHS", "10"))
+GRAPH_TIMEOUT = 3000  # s; 8 epochs took 22-25 min beside other jobs on the 2-core machine
 pytestmark = pytest.mark.timeout(GRAPH_TIMEOUT + 600)  # the module's graph runs in a test's setup
 
 
