@@ -49,6 +49,16 @@ def test_differential_keeps_closing_the_free_finger_when_its_partner_is_blocked(
     assert blocked.read().motor_position[1] == pytest.approx(0.8, abs=0.05)
 
 
+def _turn_under_twice_the_breakaway(sim: HandSim) -> float:
+    """How far (rad) the valve turns in 1 s under twice its breakaway torque."""
+    dof = sim.model.joint("valve").dofadr[0]
+    start = sim.read().valve_angle
+    sim.data.qfrc_applied[dof] = 2.0 * sim.model.dof_frictionloss[dof]
+    sim.step(1.0)
+    sim.data.qfrc_applied[dof] = 0.0
+    return sim.read().valve_angle - start
+
+
 @pytest.mark.parametrize("scene", ["valve", "knob"])
 def test_valve_does_not_creep_under_its_breakaway_torque(scene):
     sim = HandSim(scene, seed=0)
@@ -58,19 +68,7 @@ def test_valve_does_not_creep_under_its_breakaway_torque(scene):
     sim.data.qfrc_applied[dof] = 0.8 * breakaway
     sim.step(2.0)
     assert abs(sim.read().valve_angle - start) < 2e-3  # < 0.06 deg/s
-    sim.data.qfrc_applied[dof] = 2.0 * breakaway
-    sim.step(1.0)
-    assert sim.read().valve_angle - start > 0.1
-
-
-def _turn_under_twice_the_breakaway(sim: HandSim) -> float:
-    """How far (rad) the valve turns in 1 s under twice its breakaway torque."""
-    dof = sim.model.joint("valve").dofadr[0]
-    start = sim.read().valve_angle
-    sim.data.qfrc_applied[dof] = 2.0 * sim.model.dof_frictionloss[dof]
-    sim.step(1.0)
-    sim.data.qfrc_applied[dof] = 0.0
-    return sim.read().valve_angle - start
+    assert _turn_under_twice_the_breakaway(sim) > 0.1
 
 
 @pytest.mark.parametrize("close", [1.4, 2.0, 2.2])
