@@ -13,6 +13,9 @@ a finished run is skipped, a partial one continues from its checkpoint (Trainer.
 interrupted study is continued by running the same command again. After the runs, OUT holds
 summary.csv, summary.md and one learning-curve PNG per task (TASK.png). `critic` prints what
 the critics of finished or partial runs learned from (mopac_study/critic.py).
+`--archive DEST` then copies each run's logs and final evaluation, without the checkpoints, to
+DEST: the study's evidence, small enough to commit, summarised again by `--out DEST
+--summary-only`.
 
 `--backend ray` runs every run as a Ray task instead: on a new local Ray of --jobs CPUs, or with
 `--address auto` (or HOST:PORT, ray://HOST:10001) on a cluster, OUT then being on a filesystem
@@ -25,6 +28,7 @@ import argparse
 import csv
 import json
 import math
+import shutil
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -179,13 +183,16 @@ def agent_config(spec: RunSpec) -> AgentConfig:
     return cfg
 
 
-def plan(tasks: Sequence[str], algos: Sequence[str], seeds: Sequence[int], steps: int,
-         out: str | Path, overrides: Sequence[str] = (), eval_episodes: int = 5,
-         thresholds: dict[str, float] | None = None, arms: Sequence[Arm] = ()
-         ) -> list[RunSpec]:
+def plan(tasks: Sequence[str], algos: Sequence[str], seeds: Sequence[int],
+         steps: int | dict[str, int], out: str | Path, overrides: Sequence[str] = (),
+         eval_episodes: int = 5, thresholds: dict[str, float] | None = None,
+         arms: Sequence[Arm] = ()) -> list[RunSpec]:
     """The study's runs, ordered task by task, then seed by seed, then algorithm (the plain
     algorithms, then the arms): a study cut off early has the same seeds for every line of its
-    first tasks."""
+    first tasks. `steps`: env steps per run, one budget for all tasks or one per task."""
+    budgets = steps if isinstance(steps, dict) else dict.fromkeys(tasks, steps)
+    if missing := [task for task in tasks if task not in budgets]:
+        raise ValueError(f"no --steps budget for {', '.join(missing)}")
     for algo in algos:
         if algo not in ALGOS:
             raise ValueError(f"unknown algo {algo!r}; choose from {', '.join(ALGOS)}")
@@ -193,7 +200,7 @@ def plan(tasks: Sequence[str], algos: Sequence[str], seeds: Sequence[int], steps
     names = [arm.name for arm in lines]
     if len(set(names)) < len(names):
         raise ValueError(f"two lines of the study share a name: {names}")
-    return [RunSpec(task, task_spec(task, thresholds).env, arm.algo, seed, steps,
+    return [RunSpec(task, task_spec(task, thresholds).env, arm.algo, seed, budgets[task],
                     str(Path(out) / task / arm.name / f"seed{seed}"), tuple(overrides),
                     eval_episodes, "" if arm.name == arm.algo else arm.name, arm.overrides)
             for task in tasks for seed in seeds for arm in lines]
@@ -281,14 +288,13 @@ def final_evaluation(spec: RunSpec, episodes: int = FINAL_EPISODES,
     """Returns [episodes] of deterministic episodes of the run's final policy, each from a fresh
     start (`reset(seed=seed + i)`: the scene restarted, the hand open at rest, on the valve a
     random start angle), so a policy that turns the valve only from some angles
-    is measured over many, not stuck at one (None when the run has no checkpoint). Cached in the
-    run folder's eval_final.json for that checkpoint; the run folder is otherwise only read."""
+    is measured over many, not stuck at one. Cached in the run folder's eval_final.json for the
+    log's last epoch, which is read without the checkpoint (an `archive`d run); None when there
+    is neither. The run folder is otherwise only read."""
     from mopac_core import checkpoint
     from mopac_core.trainer import Trainer
 
     folder = Path(spec.folder)
-    if not (folder / checkpoint.FILENAME).exists():
-        return None
     cache = folder / "eval_final.json"
     # the checkpoint is saved with every logged epoch: its step count is the log's last one
     key = {"env_steps": _logged_steps(spec), "episodes": episodes, "seed": seed,
@@ -297,6 +303,8 @@ def final_evaluation(spec: RunSpec, episodes: int = FINAL_EPISODES,
         stored = json.loads(cache.read_text())
         if {k: stored.get(k) for k in key} == key:
             return np.array(stored["returns"])
+    if not (folder / checkpoint.FILENAME).exists():
+        return None
     trainer = Trainer.resume(folder, quiet=True)  # writes nothing before `run`
     key["env_steps"] = trainer.agent.env_steps
     returns = []
@@ -348,7 +356,13 @@ def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = No
         reached = [r for r in reach if not math.isnan(r)]
         final, half = ci95([y[-1] for _, y in curves])
         finished = [s for s in logged if _logged_steps(s) >= s.steps]
-        final30 = [r.mean() for r in map(final_evaluation, finished) if r is not None]
+        evaluations = [final_evaluation(s) for s in finished]
+        lost = [s.folder for s, r in zip(finished, evaluations, strict=True) if r is None]
+        if lost:
+            raise ValueError(f"finished runs with neither a checkpoint nor an eval_final.json "
+                             f"of their last epoch: {', '.join(lost)} (archive a study with "
+                             "--archive, which evaluates its finished runs first)")
+        final30 = [r.mean() for r in evaluations]
         mean30, half30 = ci95(final30) if final30 else (math.nan, math.nan)
         rows.append({
             "task": task, "algo": algo, "seeds": len(curves),
@@ -466,6 +480,26 @@ def plot_task(specs: Sequence[RunSpec], task: str, out: str | Path,
     return save_figure(fig, out)
 
 
+RECORD = ("progress.csv", "config.json", "eval_final.json")
+"""what a run folder keeps besides its checkpoint: all the summary and the plots read"""
+
+
+def archive(specs: Sequence[RunSpec], out: str | Path, dest: str | Path) -> list[Path]:
+    """Copy every run's RECORD files from OUT to the same place under `dest`, without the
+    checkpoints (13-30 MB a run): a study's evidence small enough to keep in the repository,
+    and summarised again with `--out DEST --summary-only`. Run after `report` (which writes the
+    finished runs' eval_final.json). Returns the files written."""
+    written = []
+    for spec in specs:
+        folder = Path(spec.folder)
+        target = Path(dest) / folder.relative_to(out)
+        for name in RECORD:
+            if (folder / name).exists():
+                target.mkdir(parents=True, exist_ok=True)
+                written.append(Path(shutil.copy2(folder / name, target / name)))
+    return written
+
+
 def report(specs: Sequence[RunSpec], out: str | Path,
            thresholds: dict[str, float] | None = None) -> list[Path]:
     """Write summary.csv, summary.md and TASK.png for every task with results; return paths."""
@@ -507,6 +541,13 @@ def _thresholds(items: Sequence[str]) -> dict[str, float]:
         raise SystemExit(f"--threshold expects TASK=VALUE, got {list(items)}") from None
 
 
+def _budgets(text: str) -> int | dict[str, int]:
+    """--steps: N, or TASK=N,TASK=N,..."""
+    if "=" not in text:
+        return int(text)
+    return {task: int(n) for task, _, n in (item.partition("=") for item in text.split(","))}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mopac_study", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -519,7 +560,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     tasks.add_argument("--arm", action="append", default=[], metavar="NAME=ALGO[,KEY=VALUE...]",
                        help="a further line: ALGO with settings changed (an ablation)")
     tasks.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1")
-    tasks.add_argument("--steps", type=int, default=2500, help="env steps per run")
+    tasks.add_argument("--steps", type=_budgets, default=2500, metavar="N|TASK=N,...",
+                       help="env steps per run: for every task, or per task "
+                            "(valve=5000,gaiting=10000)")
     tasks.add_argument("--out", default="runs/study")
     tasks.add_argument("--eval-episodes", type=int, default=5)
     tasks.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -537,6 +580,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                             "ray://HOST:10001); OUT must then be on a shared filesystem")
     tasks.add_argument("--summary-only", action="store_true",
                        help="do not train; summarise and plot what the runs have logged")
+    tasks.add_argument("--archive", metavar="DEST",
+                       help="after the summary, copy each run's logs and final evaluation "
+                            "(not its checkpoint) to DEST, to keep or to summarise there")
     rand = sub.add_parser("random", help="returns of random actions (for thresholds)")
     rand.add_argument("--tasks", default="valve,knob,gaiting")
     rand.add_argument("--episodes", type=int, default=20)
@@ -574,8 +620,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             agent_config(spec)
         if not args.summary_only:
             run_study(specs, args.jobs, args.backend, args.address)
+        for path in report(specs, args.out, thresholds):
+            print(path)
+        if args.archive:
+            print(f"archived {len(archive(specs, args.out, args.archive))} files "
+                  f"to {args.archive}")
     except (KeyError, ValueError, BackendUnavailable) as err:
         raise SystemExit(f"mopac_study: error: {err.args[0]}") from None
-    for path in report(specs, args.out, thresholds):
-        print(path)
     return 0

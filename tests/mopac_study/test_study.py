@@ -1,5 +1,6 @@
-"""The study runner: a tiny two-algorithm study writes its CSVs, summary and plot, and an
-interrupted study continues where it stopped (finished runs skipped, a partial run resumed)."""
+"""The study runner: a tiny two-algorithm study writes its CSVs, summary and plot, an
+interrupted study continues where it stopped (finished runs skipped, a partial run resumed),
+and its archive without checkpoints summarises the same."""
 
 import csv
 import json
@@ -94,20 +95,41 @@ def test_study_writes_results_and_resumes_after_a_kill(tmp_path):
                            text=True, timeout=600)
     assert other.returncode != 0 and "other settings than this study" in other.stderr
 
+    # the archive (no checkpoints) gives the same summary; without a final evaluation it refuses
+    kept = tmp_path / "kept"
+    archived = subprocess.run(_study(out, "--summary-only", "--archive", str(kept)),
+                              capture_output=True, text=True, timeout=600)
+    assert archived.returncode == 0, archived.stderr
+    assert not list(kept.rglob("checkpoint.pt")) and (kept / mopac.relative_to(out) /
+                                                      "eval_final.json").exists()
+    again = subprocess.run(_study(kept, "--summary-only"), capture_output=True, text=True,
+                           timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert (kept / "summary.csv").read_text() == (out / "summary.csv").read_text()
+    (kept / sac.relative_to(out) / "eval_final.json").unlink()
+    lost = subprocess.run(_study(kept, "--summary-only"), capture_output=True, text=True,
+                          timeout=600)
+    assert lost.returncode != 0 and "neither a checkpoint nor an eval_final.json" in lost.stderr
 
-def _fake_run(folder, returns: list[float], walls: list[float]) -> None:
+
+def _fake_run(folder, returns: list[float], walls: list[float], final30: float = 0.0) -> None:
+    """A run's log and (as an archived run has) its final evaluation, all returns `final30`."""
     folder.mkdir(parents=True)
     log = CSVLogger(folder / "progress.csv")
     for i, (ret, wall) in enumerate(zip(returns, walls, strict=True)):
         log.log({"env_steps": 250 * (i + 1), "epoch": i + 1, "eval/return": ret,
                  "time/wall": wall})
+    (folder / "eval_final.json").write_text(json.dumps({
+        "env_steps": 250 * len(returns), "episodes": study.FINAL_EPISODES,
+        "seed": study.FINAL_SEED, "starts": "seeded restart per episode",
+        "returns": [final30] * study.FINAL_EPISODES}))
 
 
 def test_summary_counts_seeds_reaching_the_threshold_and_the_interval(tmp_path):
     specs = study.plan(["valve"], ["mopac"], [0, 1, 2, 3], 750, tmp_path)
-    _fake_run(tmp_path / "valve/mopac/seed0", [1.0, 4.5, 3.0], [10, 20, 30])
-    _fake_run(tmp_path / "valve/mopac/seed1", [0.0, 2.0, 4.0], [10, 20, 40])
-    _fake_run(tmp_path / "valve/mopac/seed2", [0.0, 1.0, 2.0], [10, 20, 50])
+    _fake_run(tmp_path / "valve/mopac/seed0", [1.0, 4.5, 3.0], [10, 20, 30], 5.0)
+    _fake_run(tmp_path / "valve/mopac/seed1", [0.0, 2.0, 4.0], [10, 20, 40], 6.0)
+    _fake_run(tmp_path / "valve/mopac/seed2", [0.0, 1.0, 2.0], [10, 20, 50], 7.0)
     _fake_run(tmp_path / "valve/mopac/seed3", [5.0], [10])  # unfinished: not averaged in
     [row] = study.summarize(specs)
     assert row["seeds"] == 3 and row["partial"] == 1 and row["env_steps"] == 750
@@ -116,6 +138,7 @@ def test_summary_counts_seeds_reaching_the_threshold_and_the_interval(tmp_path):
     assert row["final_return"] == 3.0  # mean of 3, 4, 2; t(2) = 4.303, std 1
     assert row["final_ci95_high"] == pytest.approx(3.0 + 4.303 / math.sqrt(3), abs=1e-3)
     assert row["wall_s_per_run"] == 40 and row["wall_s_total"] == 120
+    assert row["final30_return"] == 6.0 and row["final30_per_seed"] == "5.000 6.000 7.000"
     assert study.plot_task(specs, "valve", tmp_path / "valve.png", 4.0).exists()
     _, md = study.write_summary([row], tmp_path)
     assert "| valve | mopac | 3 (+1 unfinished) | 750 | 4.0 | 2/3 | 625 (500 750 -) |" in \
@@ -129,6 +152,10 @@ def test_tasks_and_random_baseline():
         study.task_spec("door")
     with pytest.raises(ValueError, match="unknown algo"):
         study.plan(["valve"], ["ppo"], [0], 100, "runs")
+    budgets = study.plan(["valve", "gaiting"], ["sac"], [0], {"valve": 50, "gaiting": 90}, "r")
+    assert [s.steps for s in budgets] == [50, 90]
+    with pytest.raises(ValueError, match="no --steps budget for gaiting"):
+        study.plan(["valve", "gaiting"], ["sac"], [0], {"valve": 50}, "runs")
     specs = study.plan(["valve"], ["mbpo", "mopac"], [0], 100, "runs",
                        ["mbpo:rollout_start_states=100000", "rollout_start_states=2000"])
     assert [study.agent_config(s).rollout_start_states for s in specs] == [100000, 2000]
