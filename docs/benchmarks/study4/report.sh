@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# study4's summary: final evaluations of the finished runs in /work/study4/runs, their archive into
+# the repo (docs/benchmarks/study4), and the tables and curves built again from that archive alone
+echo 19 > /proc/self/autogroup 2>/dev/null || true
+cd /work/main
+export MUJOCO_GL=egl OMP_NUM_THREADS=1
+summary() {
+  nice -n 19 .venv/bin/python -m mopac_study tasks --tasks valve,knob,gaiting,Hopper-v5 \
+    --algos mopac,mbpo,sac --arm mpr_off=mopac,mpr.enabled=False \
+    --arm mbpo_r08=mbpo,real_ratio=0.8 --arm mpr_bf16=mopac,mpr.bf16=True \
+    --arm mpr_mean=mopac,mpr.mean_model=True \
+    --seeds 5 --steps valve=5000,knob=5000,gaiting=10000,Hopper-v5=25000 \
+    --set rollout_start_states=2000 --set updates_per_step=10 \
+    --set mbpo:rollout_start_states=100000 --eval-episodes 10 --summary-only "$@"
+}
+summary --out /work/study4/runs --archive docs/benchmarks/study4
+summary --out docs/benchmarks/study4
