@@ -34,6 +34,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -481,7 +482,8 @@ def plot_task(specs: Sequence[RunSpec], task: str, out: str | Path,
 
 
 RECORD = ("progress.csv", "config.json", "eval_final.json")
-"""what a run folder keeps besides its checkpoint: all the summary and the plots read"""
+"""what a run folder keeps besides its checkpoint: the log and final evaluation the summary and
+plots read, and the settings the run was made with"""
 
 
 def archive(specs: Sequence[RunSpec], out: str | Path, dest: str | Path) -> list[Path]:
@@ -534,18 +536,17 @@ def random_returns(env_id: str, episodes: int, seed: int = 0) -> np.ndarray:
 
 
 # -- command line ------------------------------------------------------------------------------
-def _thresholds(items: Sequence[str]) -> dict[str, float]:
+def _per_task(items: Sequence[str], cast: type, option: str) -> dict[str, Any]:
+    """TASK=VALUE items of `option` as {task: cast(VALUE)}; exits naming the option if malformed."""
     try:
-        return {k: float(v) for k, _, v in (item.partition("=") for item in items)}
+        return {k: cast(v) for k, _, v in (item.partition("=") for item in items)}
     except ValueError:
-        raise SystemExit(f"--threshold expects TASK=VALUE, got {list(items)}") from None
+        raise SystemExit(f"{option} expects TASK=VALUE, got {list(items)}") from None
 
 
 def _budgets(text: str) -> int | dict[str, int]:
     """--steps: N, or TASK=N,TASK=N,..."""
-    if "=" not in text:
-        return int(text)
-    return {task: int(n) for task, _, n in (item.partition("=") for item in text.split(","))}
+    return int(text) if "=" not in text else _per_task(text.split(","), int, "--steps")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -611,7 +612,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise SystemExit(f"mopac_study critic: {err}") from None
         return 0
 
-    thresholds = _thresholds(args.threshold)
+    thresholds = _per_task(args.threshold, float, "--threshold")
     try:
         specs = plan(args.tasks.split(","), [a for a in args.algos.split(",") if a],
                      range(args.seeds), args.steps, args.out, args.set, args.eval_episodes,
