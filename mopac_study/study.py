@@ -10,7 +10,8 @@ everything else equal: `--arm mpr_off=mopac,mpr.enabled=False --arm mbpo_r08=mbp
 
 One run folder per (task, arm, seed) at OUT/TASK/ARM/seedS, trained by the ordinary Trainer:
 a finished run is skipped, a partial one continues from its checkpoint (Trainer.resume), so an
-interrupted study is continued by running the same command again. After the runs, OUT holds
+interrupted study is continued by running the same command again. An archived finished run
+copied back into OUT counts as finished too. After the runs, OUT holds
 summary.csv, summary.md and one learning-curve PNG per task (TASK.png). `critic` prints what
 the critics of finished or partial runs learned from (mopac_study/critic.py).
 `--archive DEST` then copies each run's logs and final evaluation, without the checkpoints, to
@@ -208,25 +209,41 @@ def plan(tasks: Sequence[str], algos: Sequence[str], seeds: Sequence[int],
 
 
 def run_status(spec: RunSpec) -> tuple[str, int]:
-    """('new' | 'partial' | 'done', env steps in the checkpoint). Raises ValueError when the
-    folder holds a run with other settings than `spec` (a study never mixes settings)."""
+    """('new' | 'partial' | 'done', env steps the run has). A folder without a checkpoint is
+    'done' when it holds a finished run's RECORD (an `archive`d copy put back, its final
+    evaluation cached), so a study moved to a new machine trains only what is missing.
+    Raises ValueError when the folder holds a run with other settings than `spec` (a study never
+    mixes settings), or a partial record without its checkpoint (it cannot be continued)."""
     from mopac_core import checkpoint
 
     folder = Path(spec.folder)
-    if not (folder / checkpoint.FILENAME).exists():
+    if (folder / checkpoint.FILENAME).exists():
+        bundle = checkpoint.load(folder)
+        _check_settings(spec, bundle["config"])
+        steps = int(bundle["state"]["agent"]["counts"]["env_steps"])
+        return ("done" if steps >= spec.steps else "partial"), steps
+    steps = _logged_steps(spec)
+    if steps == 0:  # nothing, or a run stopped before its first epoch: nothing is lost
         return "new", 0
-    bundle = checkpoint.load(folder)
-    train = bundle["config"]["train"]
+    _check_settings(spec, json.loads((folder / "config.json").read_text()))
+    if steps >= spec.steps and final_evaluation(spec) is not None:
+        return "done", steps
+    raise ValueError(f"{folder} holds the log of a run at {steps} of {spec.steps} steps without "
+                     "its checkpoint (or, finished, without its eval_final.json): it cannot be "
+                     "continued; delete the folder to train the run again")
+
+
+def _check_settings(spec: RunSpec, config: dict) -> None:
+    """Refuse a run folder whose stored config (config.json's, or a checkpoint's) is not spec's."""
+    train = config["train"]
     mine = (spec.env, spec.algo, spec.seed, spec.eval_episodes)
     theirs = (train["env"], train["algo"], train["seed"], train["eval_episodes"])
     # through from_dict: a setting added since the run was made compares at its default, which
     # is what the code did before the setting existed
-    stored = to_dict(from_dict(bundle["config"]["agent"]))
+    stored = to_dict(from_dict(config["agent"]))
     if mine != theirs or _normal(stored) != _normal(to_dict(agent_config(spec))):
-        raise ValueError(f"{folder} holds a run with other settings than this study; "
+        raise ValueError(f"{spec.folder} holds a run with other settings than this study; "
                          "use another --out or delete the folder")
-    steps = int(bundle["state"]["agent"]["counts"]["env_steps"])
-    return ("done" if steps >= spec.steps else "partial"), steps
 
 
 def _normal(cfg: dict) -> str:

@@ -1,6 +1,6 @@
 """The study runner: a tiny two-algorithm study writes its CSVs, summary and plot, an
 interrupted study continues where it stopped (finished runs skipped, a partial run resumed),
-and its archive without checkpoints summarises the same."""
+and its archive without checkpoints summarises the same and, put back, is not trained again."""
 
 import csv
 import json
@@ -106,10 +106,20 @@ def test_study_writes_results_and_resumes_after_a_kill(tmp_path):
                            timeout=600)
     assert again.returncode == 0, again.stderr
     assert (kept / "summary.csv").read_text() == (out / "summary.csv").read_text()
+    # put back on a new machine, the archived finished runs are not trained again
+    logs = {p: p.read_bytes() for p in kept.rglob("progress.csv")}
+    moved = subprocess.run(_study(kept), capture_output=True, text=True, timeout=600)
+    assert moved.returncode == 0, moved.stderr
+    assert moved.stdout.count("skipped") == 2 and not list(kept.rglob("checkpoint.pt"))
+    assert {p: p.read_bytes() for p in kept.rglob("progress.csv")} == logs
     (kept / sac.relative_to(out) / "eval_final.json").unlink()
     lost = subprocess.run(_study(kept, "--summary-only"), capture_output=True, text=True,
                           timeout=600)
     assert lost.returncode != 0 and "neither a checkpoint nor an eval_final.json" in lost.stderr
+    # nor is a run whose log cannot be continued trained over (it would lose the log)
+    retrain = subprocess.run(_study(kept), capture_output=True, text=True, timeout=600)
+    assert retrain.returncode != 0 and "cannot be continued" in retrain.stderr
+    assert {p: p.read_bytes() for p in kept.rglob("progress.csv")} == logs
 
 
 def _fake_run(folder, returns: list[float], walls: list[float], final30: float = 0.0) -> None:
