@@ -73,14 +73,23 @@ def torque_at_exit(run: Path) -> dict[int, bool]:
 
 
 def assert_encoder_follows_the_twin(encoder: list[JointState], truth: list[JointState],
-                                    moved: float) -> None:
-    """The valve encoder node's angles against the twin's valve joint at the same times."""
+                                    moved: float, latency: float = 0.025) -> None:
+    """The valve encoder node's angles against the twin's valve joint: each reading is an angle
+    the valve had within `latency` s of the reading's stamp. Both stamps are taken by busy
+    processes (the encoder's after a bus round trip, the twin's after a physics step), so on a
+    loaded machine they are some ms apart; at the valve's few rad/s a fixed-time comparison
+    would measure that, not the encoder."""
     t_truth = np.array([stamp(m) for m in truth])
     valve = np.array([m.position[list(m.name).index("valve")] for m in truth])
     assert np.ptp(valve) > moved, np.ptp(valve)
     inside = [m for m in encoder if t_truth[0] <= stamp(m) <= t_truth[-1]]
     assert len(inside) > 100
-    errors = np.abs([m.position[0] - np.interp(stamp(m), t_truth, valve) for m in inside])
+    errors = []
+    for m in inside:
+        lo, hi = stamp(m) - latency, stamp(m) + latency
+        near = np.concatenate([valve[(t_truth >= lo) & (t_truth <= hi)],
+                               np.interp([lo, hi], t_truth, valve)])
+        errors.append(max(0.0, near.min() - m.position[0], m.position[0] - near.max()))
     assert np.median(errors) < 0.01 and np.percentile(errors, 95) < 0.05, \
         np.percentile(errors, [50, 95, 100])
 
