@@ -78,10 +78,10 @@ _T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
         2.201, 2.179, 2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086)
 """two-sided 95 % Student-t quantiles for 1..20 degrees of freedom"""
 
-SUMMARY_COLUMNS = ("task", "algo", "seeds", "partial", "env_steps", "threshold", "reached",
-                   "steps_to_threshold", "steps_to_threshold_per_seed", "final_return",
-                   "final_ci95_low", "final_ci95_high", "final_per_seed", "final30_return",
-                   "final30_ci95_low", "final30_ci95_high", "final30_per_seed",
+SUMMARY_COLUMNS = ("task", "algo", "seeds", "seed_ids", "partial", "env_steps", "threshold",
+                   "reached", "steps_to_threshold", "steps_to_threshold_per_seed",
+                   "final_return", "final_ci95_low", "final_ci95_high", "final_per_seed",
+                   "final30_return", "final30_ci95_low", "final30_ci95_high", "final30_per_seed",
                    "wall_s_per_run", "wall_s_total")
 FINAL_EPISODES, FINAL_SEED = 30, 123_456
 """the final policy of every finished run is evaluated again on this many fresh deterministic
@@ -384,6 +384,7 @@ def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = No
         mean30, half30 = ci95(final30) if final30 else (math.nan, math.nan)
         rows.append({
             "task": task, "algo": algo, "seeds": len(curves),
+            "seed_ids": " ".join(str(s.seed) for s in logged),
             "partial": sum(_logged_steps(s) > 0 for s in members) - len(logged),
             "env_steps": int(min(x[-1] for x, _ in curves)),
             "threshold": threshold if threshold is not None else "",
@@ -447,15 +448,21 @@ def _target_lines(rows: Sequence[dict[str, object]]) -> list[str]:
             else:
                 ratio = "n/a (not reached by every algorithm)"
             which = "final30" if mopac["final30_per_seed"] and r["final30_per_seed"] else "final"
-            diff, half = diff_ci95(*(np.array(str(x[f"{which}_per_seed"]).split(), float)
-                                     for x in (mopac, r)))
+            mine, theirs = (np.array(str(x[f"{which}_per_seed"]).split(), float)
+                            for x in (mopac, r))
+            diff, half = diff_ci95(mine, theirs)
             interval = f" [{diff - half:.3f}, {diff + half:.3f}]" if not math.isnan(half) else ""
+            paired = ""
+            if mopac["seed_ids"] == r["seed_ids"] and len(mine) >= 2:
+                # the same seeds: the same start states and warm-up data, so the seed pairs
+                mean, width = ci95(mine - theirs)
+                paired = f"; paired by seed: [{mean - width:.3f}, {mean + width:.3f}]"
             source = (f"final policies over {FINAL_EPISODES} episodes" if which == "final30"
                       else "last evaluation")
             lines.append(f"- {task}: MoPAC steps to threshold / {algo}'s = {ratio} "
                          f"(reached {mopac['reached']} vs {r['reached']}); {source}: "
                          f"{mopac[f'{which}_return']} vs {r[f'{which}_return']}, difference "
-                         f"{diff:.3f}{interval} (95 % Welch interval over seeds)")
+                         f"{diff:.3f}{interval} (95 % Welch interval over seeds{paired})")
     return lines
 
 

@@ -155,6 +155,24 @@ def test_summary_counts_seeds_reaching_the_threshold_and_the_interval(tmp_path):
         md.read_text()
 
 
+def test_mopac_is_compared_with_each_line_over_seeds_and_paired_by_seed(tmp_path):
+    specs = study.plan(["valve"], ["mopac", "sac"], [0, 1, 2], 250, tmp_path)
+    for algo, finals in (("mopac", (5.0, 6.0, 7.0)), ("sac", (4.0, 6.0, 5.0))):
+        for seed, final in enumerate(finals):
+            _fake_run(tmp_path / f"valve/{algo}/seed{seed}", [final], [10], final)
+    rows = study.summarize(specs)
+    assert [r["seed_ids"] for r in rows] == ["0 1 2", "0 1 2"]
+    # differences 1, 0, 2: mean 1, std 1, t(2) = 4.303; Welch: both std 1, 4 dof, t = 2.776
+    half = 4.303 / math.sqrt(3)
+    [line] = study._target_lines(rows)
+    assert f"difference 1.000 [{1 - 2.776 * math.sqrt(2 / 3):.3f}" in line
+    assert f"paired by seed: [{1 - half:.3f}, {1 + half:.3f}]" in line
+    _fake_run(tmp_path / "valve/sac/seed3", [5.0], [10], 5.0)  # other seeds: no pairing
+    [line] = study._target_lines(study.summarize(study.plan(
+        ["valve"], ["mopac", "sac"], [0, 1, 2, 3], 250, tmp_path)))
+    assert "Welch" in line and "paired" not in line
+
+
 def test_tasks_and_random_baseline():
     assert study.task_spec("knob").env == "OpenHandKnob-v0"
     assert study.task_spec("Hopper-v5", {"Hopper-v5": 3000}).threshold == 3000

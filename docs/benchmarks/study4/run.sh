@@ -24,6 +24,6 @@ stage --tasks knob --algos mopac $OFF --seeds 3 --steps 5000 $HAND
 stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $HAND
 stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $HAND
 stage --tasks gaiting --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 10000 $HAND
-stage --tasks Hopper-v5 --algos mopac,mbpo $OFF --seeds 2 --steps 25000 --eval-episodes 10 --out $OUT --jobs 2
+stage --tasks Hopper-v5 --algos mopac,mbpo $OFF --seeds 2 --steps 20000 --eval-episodes 10 --out $OUT --jobs 2
 stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $HAND
 echo "== $(date -u +%FT%TZ) queue done"
