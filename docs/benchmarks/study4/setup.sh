@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Study4 on a fresh machine (only the repository kept): the frozen worktree, /work/study4 with
+# these scripts, the archived finished runs put back into runs/ (the study tool counts them as
+# done, so only what is missing is trained), then the queue and the load log, in the background.
+# Run from the main checkout after `make install`: docs/benchmarks/study4/setup.sh
+set -eu
+COMMIT=35499ac
+cd /work/main
+[ -d /work/frozen/$COMMIT ] || git worktree add --detach /work/frozen/$COMMIT $COMMIT
+mkdir -p /work/study4/runs
+cp docs/benchmarks/study4/{run.sh,report.sh,load.sh} /work/study4/
+(cd docs/benchmarks/study4 && find . -name eval_final.json -printf '%h\n') | while read -r run; do
+  [ -e "/work/study4/runs/$run" ] || { mkdir -p "/work/study4/runs/$run"
+    cp docs/benchmarks/study4/"$run"/{progress.csv,config.json,eval_final.json} "/work/study4/runs/$run/"; }
+done
+cd /work/study4
+nohup setsid ./run.sh >> study.log 2>&1 &
+nohup setsid ./load.sh > /dev/null 2>&1 &
+echo "study4 started: tail -f /work/study4/study.log"
