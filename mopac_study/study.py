@@ -454,7 +454,7 @@ def _target_lines(rows: Sequence[dict[str, object]]) -> list[str]:
             interval = f" [{diff - half:.3f}, {diff + half:.3f}]" if not math.isnan(half) else ""
             paired = ""
             if mopac["seed_ids"] == r["seed_ids"] and len(mine) >= 2:
-                # the same seeds: the same start states and warm-up data, so the seed pairs
+                # the same seeds give both lines the same start states and warm-up data
                 mean, width = ci95(mine - theirs)
                 paired = f"; paired by seed: [{mean - width:.3f}, {mean + width:.3f}]"
             source = (f"final policies over {FINAL_EPISODES} episodes" if which == "final30"

@@ -16,9 +16,7 @@ OUT=/work/study4/runs
 HAND="--eval-episodes 10 --out $OUT --set rollout_start_states=2000 --set updates_per_step=10 --set mbpo:rollout_start_states=100000 --jobs 2"
 OFF="--arm mpr_off=mopac,mpr.enabled=False"
 stage() { echo "== $(date -u +%FT%TZ) $*"; $PY "$@" || echo "!! stage failed: $*"; }
-stage --tasks valve --algos mopac $OFF --seeds 3 --steps 5000 $HAND
-stage --tasks valve --algos mopac $OFF --seeds 4 --steps 5000 $HAND
-stage --tasks valve --algos mopac $OFF --seeds 5 --steps 5000 $HAND
+for n in 3 4 5; do stage --tasks valve --algos mopac $OFF --seeds $n --steps 5000 $HAND; done
 stage --tasks valve --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 5000 $HAND
 stage --tasks knob --algos mopac $OFF --seeds 3 --steps 5000 $HAND
 stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $HAND

@@ -11,7 +11,7 @@ mkdir -p /work/study4/runs
 cp docs/benchmarks/study4/{run.sh,report.sh,load.sh} /work/study4/
 (cd docs/benchmarks/study4 && find . -name eval_final.json -printf '%h\n') | while read -r run; do
   [ -e "/work/study4/runs/$run" ] || { mkdir -p "/work/study4/runs/$run"
-    cp docs/benchmarks/study4/"$run"/{progress.csv,config.json,eval_final.json} "/work/study4/runs/$run/"; }
+    cp docs/benchmarks/study4/"$run"/* "/work/study4/runs/$run/"; }  # the archive holds the RECORD only
 done
 cd /work/study4
 nohup setsid ./run.sh >> study.log 2>&1 &
