@@ -1,19 +1,27 @@
 #!/usr/bin/env bash
-# study4's summary: final evaluations of the finished runs in /work/study4/runs, their archive into
-# the repo (docs/benchmarks/study4) with the load log, and the tables and curves built again from that archive alone
+# study4's summary: final evaluations of the finished runs in /work/study4/runs (hand tasks) and
+# /work/study4/hopper (Hopper-v5 at its presets), their archive into the repo
+# (docs/benchmarks/study4, its hopper/ folder) with the load log, and the tables and curves built
+# again from that archive alone
 echo 19 > /proc/self/autogroup 2>/dev/null || true
 cd /work/main
 export MUJOCO_GL=egl OMP_NUM_THREADS=1
-summary() {
-  nice -n 19 .venv/bin/python -m mopac_study tasks --tasks valve,knob,gaiting,Hopper-v5 \
-    --algos mopac,mbpo,sac --arm mpr_off=mopac,mpr.enabled=False \
+STUDY="nice -n 19 .venv/bin/python -m mopac_study tasks --eval-episodes 10 --summary-only"
+hand() {
+  $STUDY --tasks valve,knob,gaiting --algos mopac,mbpo,sac --arm mpr_off=mopac,mpr.enabled=False \
     --arm mbpo_r08=mbpo,real_ratio=0.8 --arm mpr_bf16=mopac,mpr.bf16=True \
-    --arm mpr_mean=mopac,mpr.mean_model=True \
-    --seeds 5 --steps valve=5000,knob=5000,gaiting=10000,Hopper-v5=20000 \
+    --arm mpr_mean=mopac,mpr.mean_model=True --seeds 5 --steps valve=5000,knob=5000,gaiting=10000 \
     --set rollout_start_states=2000 --set updates_per_step=10 \
-    --set mbpo:rollout_start_states=100000 --eval-episodes 10 --summary-only "$@"
+    --set mbpo:rollout_start_states=100000 "$@"
 }
-summary --out /work/study4/runs --archive docs/benchmarks/study4
+hopper() {
+  $STUDY --tasks Hopper-v5 --algos mopac,mbpo --arm mpr_off=mopac,mpr.enabled=False --seeds 2 \
+    --steps 20000 "$@"
+}
+hand --out /work/study4/runs --archive docs/benchmarks/study4
+[ -d /work/study4/hopper ] && hopper --out /work/study4/hopper --archive docs/benchmarks/study4/hopper
 # the load beside the runs, one file per session's machine (every 5 minutes, by load.sh)
 cp /work/study4/load.log "docs/benchmarks/study4/load_$(head -c 10 /work/study4/load.log).log"
-summary --out docs/benchmarks/study4
+hand --out docs/benchmarks/study4
+[ -d docs/benchmarks/study4/hopper ] && hopper --out docs/benchmarks/study4/hopper
+exit 0

@@ -9,9 +9,11 @@ cd /work/main
 [ -d /work/frozen/$COMMIT ] || git worktree add --detach /work/frozen/$COMMIT $COMMIT
 mkdir -p /work/study4/runs
 cp docs/benchmarks/study4/{run.sh,report.sh,load.sh} /work/study4/
+# the hand runs' archive is study4/TASK/..., the Hopper runs' study4/hopper/Hopper-v5/...
 (cd docs/benchmarks/study4 && find . -name eval_final.json -printf '%h\n') | while read -r run; do
-  [ -e "/work/study4/runs/$run" ] || { mkdir -p "/work/study4/runs/$run"
-    cp docs/benchmarks/study4/"$run"/* "/work/study4/runs/$run/"; }  # the archive holds the RECORD only
+  case $run in ./hopper/*) dest=/work/study4/$run ;; *) dest=/work/study4/runs/$run ;; esac
+  [ -e "$dest" ] || { mkdir -p "$dest"
+    cp docs/benchmarks/study4/"$run"/* "$dest/"; }  # the archive holds the RECORD only
 done
 cd /work/study4
 nohup setsid ./run.sh >> study.log 2>&1 &
