@@ -165,8 +165,11 @@ class HandDriverNode(HandNode):
 
     def on_cycle(self) -> None:
         with self.lock:
+            # stamped when the positions are asked for: the answers, the goal writes and the
+            # health polls of the cycle come after
+            stamp = self.get_clock().now().to_msg()
             state = self.cycle()
-        self.publish_joint_states(state, self.get_clock().now().to_msg())
+        self.publish_joint_states(state, stamp)
 
     def on_diagnostics(self) -> None:
         with self.lock:

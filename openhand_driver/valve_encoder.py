@@ -59,11 +59,12 @@ class ValveEncoderNode(SafeNode):
                                f"{node_cfg.rate:.0f} Hz")
 
     def on_cycle(self) -> None:
+        stamp = self.get_clock().now().to_msg()  # when the angle is asked for, not answered
         reading = self.valve.read(time.monotonic())
         if reading is None:
             return
         msg = JointState()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = stamp
         msg.name, msg.position, msg.velocity = ["valve"], [reading.angle], [reading.velocity]
         self.joint_pub.publish(msg)
 

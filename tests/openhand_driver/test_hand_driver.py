@@ -18,7 +18,7 @@ from std_srvs.srv import SetBool, Trigger
 from openhand_driver import control_table as ct
 from openhand_driver.motors import JOINT_NAMES, default_hand
 from ros_support.topics import COMMAND_QOS, LATCHED_QOS
-from tests.openhand_driver.emulation import LATENCY_MS
+from tests.openhand_driver.emulation import LATENCY_MS, median_lag_to_next_read, record_sync_reads
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 
 MOTORS = {m.name: m for m in default_hand()}
@@ -90,6 +90,22 @@ def test_commands_move_the_motors_and_states_arrive_at_the_rate(ros_domain_id, e
         assert 0.8 / 50 <= period <= 1.25 / 50, f"median interval {1e3 * period:.1f} ms"
         rate = 100 / (stamps[-1] - stamps[0])
         assert 0.5 * 50 <= rate <= 1.1 * 50, f"{rate:.1f} Hz"
+
+
+def test_joint_states_are_stamped_when_they_are_asked_for(ros_domain_id, emulator):
+    """With servos that answer 1 ms late, the stamp is the time of the request, just before the
+    cycle's SYNC_READ reaches the bus; not of the answers, or of the goal writes after them
+    (~14 ms before the next read at 50 Hz)."""
+    reads = record_sync_reads(emulator)
+    with emulator.lock:
+        for servo_id in ID.values():
+            emulator.servo(servo_id).faults.reply_delay = 0.001
+    with RosProbe(ros_domain_id) as probe, driver(ros_domain_id, emulator.path):
+        states = probe.collect("/hand/joint_states", JointState, qos_profile_sensor_data)
+        wait_until(lambda: len(states) >= 100, 90, what="100 joint states")
+    stamps = [s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in states]
+    lag = median_lag_to_next_read(stamps, list(reads))
+    assert lag < 0.005, f"{1e3 * lag:.1f} ms from a stamp to its read"
 
 
 def test_bad_commands_never_reach_the_bus(ros_domain_id, emulator):

@@ -12,7 +12,7 @@ from std_srvs.srv import Trigger
 
 from openhand_driver.emulated_bus import EmulatedBus
 from openhand_driver.motors import COUNTS_PER_REV, RAD_PER_COUNT
-from tests.openhand_driver.emulation import LATENCY_MS
+from tests.openhand_driver.emulation import LATENCY_MS, median_lag_to_next_read, record_sync_reads
 from tests.ros_helpers import NodeProcess, RosProbe, wait_until
 
 
@@ -60,3 +60,19 @@ def test_unwrapped_angle_over_several_turns_both_ways_and_home(ros_domain_id, va
         assert reply.success, reply.message
         wait_until(lambda: abs(states[-1].position[0] - 0.5) < 0.05, 30, what="the home angle")
         assert not valve.servo(1).torque_on
+
+
+def test_an_angle_is_stamped_when_it_is_asked_for(ros_domain_id, valve):
+    """With a servo that answers 30 ms late, the stamp is the time of the request (just before
+    the SYNC_READ reaches the bus), not of the answer (~170 ms before the next one at 5 Hz)."""
+    reads = record_sync_reads(valve)
+    with valve.lock:
+        valve.servo(1).faults.reply_delay = 0.03
+    params = {"port": valve.path, "rate": 5.0, "home_service": False, "latency_timer": LATENCY_MS}
+    with RosProbe(ros_domain_id) as probe, \
+            NodeProcess("openhand_driver.valve_encoder", ros_domain_id, params):
+        states = probe.collect("/valve/joint_states", JointState, qos_profile_sensor_data)
+        wait_until(lambda: len(states) >= 15, 90, what="15 valve joint states")
+    stamps = [s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in states]
+    lag = median_lag_to_next_read(stamps, list(reads))
+    assert lag < 0.015, f"{1e3 * lag:.1f} ms from a stamp to its read"
