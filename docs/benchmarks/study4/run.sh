@@ -21,12 +21,14 @@ HAND="$SETS --out $OUT --jobs 2"
 OFF="--arm mpr_off=mopac,mpr.enabled=False"
 HOPPER="--tasks Hopper-v5 --steps 20000 --eval-episodes 10 --out /work/study4/hopper --jobs 1"
 stage() { echo "== $(date -u +%FT%TZ) $*"; $PY "$@" || echo "!! stage failed: $*"; }
+# (done 2026-12-23: Hopper mopac and mbpo seed 0, knob seed 1; the next session: MoPAC seed 1,
+# 2.7 h, beside MPR-off seed 0 and the knob's seed 2)
 lane_a() {
-  stage $HOPPER --algos mopac --seeds 1
+  stage $HOPPER --algos mopac --seeds 2
 }
 lane_b() {
-  stage $HOPPER --algos mbpo --seeds 1
-  for n in 2 3; do stage --tasks knob --algos mopac $OFF --seeds $n --steps 5000 $SETS --out $OUT --jobs 1; done
+  stage $HOPPER --algos "" $OFF --seeds 1
+  stage --tasks knob --algos mopac $OFF --seeds 3 --steps 5000 $SETS --out $OUT --jobs 1
 }
 lane_a & lane_b & wait
 stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $HAND
