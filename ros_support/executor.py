@@ -11,12 +11,19 @@ thread has picked it up; with a fixed rclpy it behaves the same.
 Callbacks of the groups given as `inline` run on the spinning thread itself, without the
 hand-over (for short, latency-critical callbacks such as the learner's acting).
 
+`single_threaded` is the executor of a node whose callbacks run one at a time on the spinning
+thread: rclpy's EventsExecutor (rclpy 7.1.4 or newer), which woke the env node for its sensor
+messages at 0.37x SingleThreadedExecutor's CPU and the hand driver's cycle at 0.63x
+(docs/benchmarks.md, "The graph's CPU while the hand stands still"). `MOPAC_ROS_EXECUTOR=single`
+selects SingleThreadedExecutor instead (an older rclpy, or to rule the executor out).
+
 `BackgroundExecutor` spins an executor in a thread beside a node's own loop (the env node's
 control loop, the learner's wait for its training process).
 """
 
 from __future__ import annotations
 
+import os
 import threading
 from collections.abc import Callable, Iterable
 
@@ -24,6 +31,7 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.context import Context
 from rclpy.executors import (
     ConditionReachedException,
+    Executor,
     ExternalShutdownException,
     MultiThreadedExecutor,
     ShutdownException,
@@ -35,6 +43,26 @@ from rclpy.node import Node
 # The longest the spinning thread waits for a pool thread to pick a callback up (s). Only reached
 # when every pool thread is busy; the callback stays queued and runs when one is free.
 PICKUP_WAIT = 0.1
+
+EXECUTOR_VARIABLE = "MOPAC_ROS_EXECUTOR"
+"""Environment variable choosing the single-threaded executor: events (default) or single."""
+
+
+def single_threaded(context: Context | None = None, events: bool = True) -> Executor:
+    """rclpy's EventsExecutor, or its SingleThreadedExecutor where `events` is False (a node the
+    EventsExecutor cannot serve) or MOPAC_ROS_EXECUTOR=single. Raises ValueError for another
+    value of the variable, or when this rclpy has no EventsExecutor (before 7.1.4)."""
+    choice = os.environ.get(EXECUTOR_VARIABLE, "events")
+    if choice not in ("events", "single"):
+        raise ValueError(f"{EXECUTOR_VARIABLE} must be events or single, not {choice!r}")
+    if choice == "single" or not events:
+        return SingleThreadedExecutor(context=context)
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError as exc:
+        raise ValueError(f"this rclpy has no EventsExecutor (rclpy 7.1.4 or newer has it): "
+                         f"update rclpy, or set {EXECUTOR_VARIABLE}=single") from exc
+    return EventsExecutor(context=context)
 
 
 class PoolExecutor(MultiThreadedExecutor):
@@ -79,14 +107,16 @@ class PoolExecutor(MultiThreadedExecutor):
 
 class BackgroundExecutor:
     """An executor spun by a thread until `stop()`, beside the node's own loop: callbacks on
-    that thread (`threads` = 1: no hand-over to a pool, the least latency, for nodes whose
-    callbacks never block; `inline` is then moot, every callback is inline) or on a
+    that thread (`threads` = 1: `single_threaded(events=events)`, no hand-over to a pool, the
+    least latency, for nodes whose callbacks never block; `inline` is then moot, every callback
+    is inline) or on a
     `PoolExecutor` of `threads` threads, except the `inline` callback groups, which run on the
     spinning thread. `stop` joins the thread before shutting the executor down, so no callback
     is scheduled into a closed pool."""
 
-    def __init__(self, node: Node, threads: int = 3, inline: Iterable[CallbackGroup] = ()):
-        self.executor = (SingleThreadedExecutor() if threads == 1
+    def __init__(self, node: Node, threads: int = 3, inline: Iterable[CallbackGroup] = (),
+                 events: bool = True):
+        self.executor = (single_threaded(events=events) if threads == 1
                          else PoolExecutor(num_threads=threads, inline=inline))
         self.executor.add_node(node)
         self._stop = threading.Event()

@@ -19,13 +19,13 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.client import Client
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 
-from ros_support.executor import BackgroundExecutor, PoolExecutor
+from ros_support.executor import BackgroundExecutor, PoolExecutor, single_threaded
 from ros_support.params import check_ranges, field_docs
 from ros_support.report import StatusReport
 
@@ -163,6 +163,10 @@ class SafeNode(Node):
     groups run on the spinning thread itself (`PoolExecutor`)."""
 
     inline: tuple[CallbackGroup, ...] = ()
+    events_executor: bool = True
+    """False for a node rclpy's EventsExecutor cannot serve, which then spins on a
+    SingleThreadedExecutor: rclpy 7.1.6's fails on callbacks that take the message info
+    (`SystemError: null argument to internal routine`)."""
 
     def make_safe(self) -> None:
         """Leave what the node drives safe on exit (torque off, files complete); a node without
@@ -180,7 +184,8 @@ def run(name: str, make_node: Callable[[], N], args: list[str] | None = None,
     (or one of `errors`) while building the node exits with 1 and a one-line reason; an error
     while spinning keeps its traceback.
 
-    Without `loop`, the main thread spins (`threads` > 1: a `PoolExecutor`) and a signal ends
+    Without `loop`, the main thread spins (`threads` > 1: a `PoolExecutor`, else
+    `single_threaded`, an EventsExecutor unless the node cannot have one) and a signal ends
     the spin between two callbacks: one that runs (a bus transaction, a file write) completes.
     With `loop`, the node's own main loop (the env's episodes, the learner's wait for its
     training) runs in the main thread while a `BackgroundExecutor` of `threads` spins it, a
@@ -195,20 +200,22 @@ def run(name: str, make_node: Callable[[], N], args: list[str] | None = None,
 
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _interrupt if loop is not None else stop_spin)
-    node = background = None
+    node = background = executor = None
     code: int | None = None
     try:
         try:
             node = make_node()
+            if loop is not None:
+                background = BackgroundExecutor(node, threads, node.inline, node.events_executor)
+            else:
+                executor = (PoolExecutor(threads, node.inline) if threads > 1
+                            else single_threaded(events=node.events_executor))
         except (OSError, ValueError, ParameterException, *errors) as exc:
             print(f"{name}: {exc}", file=sys.stderr)
             raise SystemExit(1) from exc
         if loop is not None:
-            background = BackgroundExecutor(node, threads, node.inline)
             code = loop(node)
         else:
-            executor = (PoolExecutor(threads, node.inline) if threads > 1
-                        else SingleThreadedExecutor())
             executor.add_node(node)
             while not stop.is_set() and rclpy.ok():
                 executor.spin_once(timeout_sec=STOP_POLL)

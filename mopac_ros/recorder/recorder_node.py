@@ -114,6 +114,8 @@ def is_hidden(topic: str) -> bool:
 class RecorderNode(SafeNode):
     """Raw subscriptions -> RunWriter; graph discovery on a timer; counts on /diagnostics."""
 
+    events_executor = False  # its callbacks take the message info (publication time, sequence)
+
     def __init__(self):
         super().__init__("recorder")
         self.config = cfg = declare_config(self, RecorderConfig)

@@ -1,14 +1,18 @@
 """PoolExecutor over real DDS: every message delivered once, inline groups on the spinning
-thread, a blocked pool callback does not stop the others, a callback's error ends the spin."""
+thread, a blocked pool callback does not stop the others, a callback's error ends the spin.
+`single_threaded`: the EventsExecutor unless asked otherwise, each choice delivering every
+message once and ending its spin on a callback's error."""
 
+import sys
 import threading
 
 import pytest
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Int32
 
-from ros_support.executor import PoolExecutor
+from ros_support.executor import EXECUTOR_VARIABLE, PoolExecutor, single_threaded
 from tests.ros_helpers import wait_until
 
 
@@ -22,7 +26,7 @@ def node(ros_domain_id):
     rclpy.try_shutdown(context=context)
 
 
-def _spin(executor: PoolExecutor, stop: threading.Event, errors: list) -> threading.Thread:
+def _spin(executor, stop: threading.Event, errors: list) -> threading.Thread:
     def loop() -> None:
         try:
             while not stop.is_set():
@@ -100,3 +104,57 @@ def test_a_callback_error_ends_the_spin(node, inline):
         stop.set()
         executor.shutdown()
     assert len(errors) == 1 and "bad message 7" in str(errors[0])
+
+
+def test_single_threaded_is_the_events_executor_unless_asked_otherwise(node, monkeypatch):
+    monkeypatch.delenv(EXECUTOR_VARIABLE, raising=False)
+    chosen = [single_threaded(node.context), single_threaded(node.context, events=False)]
+    monkeypatch.setenv(EXECUTOR_VARIABLE, "single")
+    chosen.append(single_threaded(node.context))
+    for executor in chosen:
+        executor.shutdown()
+    assert [type(e).__name__ for e in chosen] == ["EventsExecutor", "SingleThreadedExecutor",
+                                                  "SingleThreadedExecutor"]
+    monkeypatch.setenv(EXECUTOR_VARIABLE, "event")
+    with pytest.raises(ValueError, match="MOPAC_ROS_EXECUTOR must be events or single, not "
+                                         "'event'"):
+        single_threaded(node.context)
+
+
+def test_an_rclpy_without_the_events_executor_is_refused(node, monkeypatch):
+    monkeypatch.delenv(EXECUTOR_VARIABLE, raising=False)
+    monkeypatch.setitem(sys.modules, "rclpy.experimental", None)  # as before rclpy 7.1.4
+    with pytest.raises(ValueError, match=r"rclpy 7\.1\.4 or newer.*MOPAC_ROS_EXECUTOR=single"):
+        single_threaded(node.context)
+    monkeypatch.setenv(EXECUTOR_VARIABLE, "single")
+    assert isinstance(single_threaded(node.context), SingleThreadedExecutor)
+
+
+@pytest.mark.parametrize("events", [True, False])
+def test_single_threaded_delivers_every_message_once_and_ends_on_an_error(node, events):
+    executor = single_threaded(node.context, events=events)
+    executor.add_node(node)
+    received = []
+
+    def on_message(msg: Int32) -> None:
+        if msg.data < 0:
+            raise RuntimeError(f"bad message {msg.data}")
+        received.append((msg.data, threading.get_ident()))
+
+    node.create_subscription(Int32, "/data", on_message, 1000)
+    stop, errors = threading.Event(), []
+    spinner = _spin(executor, stop, errors)
+    try:
+        pub = node.create_publisher(Int32, "/data", 1000)
+        wait_until(lambda: pub.get_subscription_count() > 0, 30.0, what="subscription")
+        for i in range(200):
+            pub.publish(Int32(data=i))
+        wait_until(lambda: len(received) == 200, 30.0, what="200 messages")
+        pub.publish(Int32(data=-1))
+        wait_until(lambda: not spinner.is_alive(), 30.0, what="the spin to end")
+    finally:
+        stop.set()
+        executor.shutdown()
+    assert sorted(d for d, _ in received) == list(range(200))  # each exactly once
+    assert {t for _, t in received} == {spinner.ident}
+    assert len(errors) == 1 and "bad message -1" in str(errors[0])
