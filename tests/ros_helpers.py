@@ -17,6 +17,11 @@ from pathlib import Path
 from typing import Any
 
 
+def seconds(stamp: Any) -> float:
+    """A builtin_interfaces/Time (a header's stamp, a /clock message's clock) in seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
 def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
     """Environment for a ROS process of this test: loopback discovery, the test's domain."""
     env = dict(os.environ)

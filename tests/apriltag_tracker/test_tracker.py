@@ -14,7 +14,7 @@ from apriltag_tracker.calibration import save_calibration
 from apriltag_tracker.image_codec import image_fields
 from apriltag_tracker.synthetic import look_at_pose, pinhole_calibration, render_tag
 from apriltag_tracker.transforms import matrix_from_quaternion, rotation_angle_between
-from tests.ros_helpers import NodeProcess, RosProbe, ros_env, wait_until
+from tests.ros_helpers import NodeProcess, RosProbe, ros_env, seconds, wait_until
 
 CAMERA = pinhole_calibration(640, 480, focal_px=600.0)
 CONFIG = Path(__file__).parents[2] / "apriltag_tracker" / "config"
@@ -32,10 +32,10 @@ def camera_info() -> CameraInfo:
     return msg
 
 
-def image_msg(frame: np.ndarray, probe: RosProbe, seconds: int) -> Image:
+def image_msg(frame: np.ndarray, probe: RosProbe, sec: int) -> Image:
     msg = Image()
     msg.header.frame_id = "test_camera"
-    msg.header.stamp.sec = seconds
+    msg.header.stamp.sec = sec
     msg.encoding, msg.height, msg.width, msg.step, msg.data = image_fields(frame)
     return msg
 
@@ -67,10 +67,10 @@ def test_topic_input_poses_visibility_bad_images_and_camera_loss(ros_domain_id):
         frame_seconds = iter(range(1, 10**6))
 
         def send(frame: np.ndarray) -> int:
-            seconds = next(frame_seconds)
+            sec = next(frame_seconds)
             infos.publish(camera_info())
-            images.publish(image_msg(frame, probe, seconds))
-            return seconds
+            images.publish(image_msg(frame, probe, sec))
+            return sec
 
         # Images before any camera_info: not visible, and the missing calibration reported.
         wait_until(lambda: images.publish(image_msg(tagged, probe, 1)) or (
@@ -142,7 +142,7 @@ def test_video_file_source_opened_when_it_appears_and_played_at_its_rate(
         for msg in poses:
             assert_pose_matches(msg, TRUTH)
             assert msg.header.frame_id == "camera_optical_frame"
-        stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in poses]
+        stamps = [seconds(m.header.stamp) for m in poses]
         assert stamps[-1] - stamps[0] >= (count - 1) / fps * 0.95  # paced, never early
 
 
@@ -183,10 +183,10 @@ def test_reliable_image_subscription_tracks_every_frame(ros_domain_id):
         wait_until(lambda: infos.publish(camera_info()) or images.publish(
             image_msg(rgb, probe, 1)) or poses, 60, 0.2, "the first pose")
         count = 30
-        for seconds in range(2, 2 + count):  # each frame once, the next when its pose is back
-            images.publish(image_msg(rgb, probe, seconds))
-            wait_until(lambda s=seconds: poses[-1].header.stamp.sec == s, 10, 0.005,
-                       f"the pose of frame {seconds}")
+        for sec in range(2, 2 + count):  # each frame once, the next when its pose is back
+            images.publish(image_msg(rgb, probe, sec))
+            wait_until(lambda s=sec: poses[-1].header.stamp.sec == s, 10, 0.005,
+                       f"the pose of frame {sec}")
         stamps = [p.header.stamp.sec for p in poses if p.header.stamp.sec >= 2]
         assert stamps == list(range(2, 2 + count))  # every frame, once, in order
 

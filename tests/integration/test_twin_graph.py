@@ -32,7 +32,7 @@ from mopac_ros import segments
 from mopac_ros.tasks import MOTOR_NAMES, GaitingTask
 from tests.conftest import fresh_domain_id
 from tests.integration.test_gaiting_graph import LEARNER_OVERRIDES
-from tests.ros_helpers import RosProbe, ros_env, run_profile, wait_until
+from tests.ros_helpers import RosProbe, ros_env, run_profile, seconds, wait_until
 
 PROFILE = CONFIG_DIR / "twin.yaml"
 GRAPH_TIMEOUT = 900  # s for a whole bringup run on a loaded 2-core machine
@@ -62,10 +62,6 @@ def read_run(run: Path, topics: tuple[str, ...]) -> dict[str, list]:
     return messages
 
 
-def stamp(msg) -> float:
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-
-
 def torque_at_exit(run: Path) -> dict[int, bool]:
     """The twin's last report: every servo's Torque Enable when the twin got its SIGINT."""
     line = re.findall(r"servo torque at exit: (.*)", (run / "logs" / "twin.log").read_text())[-1]
@@ -79,14 +75,15 @@ def assert_encoder_follows_the_twin(encoder: list[JointState], truth: list[Joint
     processes (the encoder's after a bus round trip, the twin's after a physics step), so on a
     loaded machine they are some ms apart; at the valve's few rad/s a fixed-time comparison
     would measure that, not the encoder."""
-    t_truth = np.array([stamp(m) for m in truth])
+    t_truth = np.array([seconds(m.header.stamp) for m in truth])
     valve = np.array([m.position[list(m.name).index("valve")] for m in truth])
     assert np.ptp(valve) > moved, np.ptp(valve)
-    inside = [m for m in encoder if t_truth[0] <= stamp(m) <= t_truth[-1]]
+    inside = [m for m in encoder if t_truth[0] <= seconds(m.header.stamp) <= t_truth[-1]]
     assert len(inside) > 100
     errors = []
     for m in inside:
-        lo, hi = stamp(m) - latency, stamp(m) + latency
+        t = seconds(m.header.stamp)
+        lo, hi = t - latency, t + latency
         near = np.concatenate([valve[(t_truth >= lo) & (t_truth <= hi)],
                                np.interp([lo, hi], t_truth, valve)])
         errors.append(max(0.0, near.min() - m.position[0], m.position[0] - near.max()))

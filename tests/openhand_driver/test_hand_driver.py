@@ -19,7 +19,7 @@ from openhand_driver import control_table as ct
 from openhand_driver.motors import JOINT_NAMES, default_hand
 from ros_support.topics import COMMAND_QOS, LATCHED_QOS
 from tests.openhand_driver.emulation import LATENCY_MS, median_lag_to_next_read, record_sync_reads
-from tests.ros_helpers import NodeProcess, RosProbe, wait_until
+from tests.ros_helpers import NodeProcess, RosProbe, seconds, wait_until
 
 MOTORS = {m.name: m for m in default_hand()}
 ID = {m.name: m.servo_id for m in default_hand()}
@@ -82,8 +82,7 @@ def test_commands_move_the_motors_and_states_arrive_at_the_rate(ros_domain_id, e
                    what="joint states at the goals")
         first = len(states)
         wait_until(lambda: len(states) >= first + 100, 60, what="100 more joint states")
-        stamps = [s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
-                  for s in states[first:first + 101]]
+        stamps = [seconds(s.header.stamp) for s in states[first:first + 101]]
         # The timer's period is the median interval; the mean also carries the stalls a loaded
         # machine imposes on every process, so it gets a looser bound.
         period = statistics.median(b - a for a, b in itertools.pairwise(stamps))
@@ -103,7 +102,7 @@ def test_joint_states_are_stamped_when_they_are_asked_for(ros_domain_id, emulato
     with RosProbe(ros_domain_id) as probe, driver(ros_domain_id, emulator.path):
         states = probe.collect("/hand/joint_states", JointState, qos_profile_sensor_data)
         wait_until(lambda: len(states) >= 100, 90, what="100 joint states")
-    stamps = [s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in states]
+    stamps = [seconds(s.header.stamp) for s in states]
     lag = median_lag_to_next_read(stamps, list(reads))
     assert lag < 0.005, f"{1e3 * lag:.1f} ms from a stamp to its read"
 

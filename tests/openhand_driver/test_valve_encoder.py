@@ -13,7 +13,7 @@ from std_srvs.srv import Trigger
 from openhand_driver.emulated_bus import EmulatedBus
 from openhand_driver.motors import COUNTS_PER_REV, RAD_PER_COUNT
 from tests.openhand_driver.emulation import LATENCY_MS, median_lag_to_next_read, record_sync_reads
-from tests.ros_helpers import NodeProcess, RosProbe, wait_until
+from tests.ros_helpers import NodeProcess, RosProbe, seconds, wait_until
 
 
 @pytest.fixture
@@ -73,6 +73,6 @@ def test_an_angle_is_stamped_when_it_is_asked_for(ros_domain_id, valve):
             NodeProcess("openhand_driver.valve_encoder", ros_domain_id, params):
         states = probe.collect("/valve/joint_states", JointState, qos_profile_sensor_data)
         wait_until(lambda: len(states) >= 15, 90, what="15 valve joint states")
-    stamps = [s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec for s in states]
+    stamps = [seconds(s.header.stamp) for s in states]
     lag = median_lag_to_next_read(stamps, list(reads))
     assert lag < 0.015, f"{1e3 * lag:.1f} ms from a stamp to its read"
