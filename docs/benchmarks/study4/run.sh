@@ -5,9 +5,13 @@
 # From 2026-12-23 (the machine replaced again, only git kept): frozen 35499ac, whose mopac_core
 # and mopac_ros (algorithms, envs, scenes) are byte-identical to 56ead80's and whose study tool
 # counts the archived finished runs, copied back into runs/, as done.
-# Done so far: valve MoPAC / MPR-off 5 seeds, valve baselines 3 seeds, knob seed 0.
-# Two lanes, one core each, so that a Hopper run (~2-2.5 h at 20k steps) starts with a session
-# and the other core fills with the short hand runs; then the rest, two runs at a time.
+# Done so far: valve MoPAC / MPR-off 5 seeds, valve baselines 3 seeds, knob seeds 0-1, Hopper
+# MoPAC and MBPO seed 0.
+# Two lanes, one core each, every run on one core, and no run in both lanes: lane A takes the
+# Hopper runs (~2-2.7 h each at 20k steps) and then the gaiting baselines, lane B the short hand
+# runs. Runs stopped at a session's end resume from their checkpoints in the same lane. Lane A's
+# Hopper MPR-off stage comes last of its Hopper runs, long after lane B's first stage (MPR-off
+# seed 0) has finished, so the two never train the same run.
 # Hopper runs use their presets (none of the hand settings), so they have their own folder.
 set -u
 # nice applies within a session's autogroup only: lower the whole study's group too
@@ -17,23 +21,22 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST MUJOCO_GL=egl OMP_NUM_THREADS=1
 PY="nice -n 19 /work/main/.venv/bin/python -m mopac_study tasks"
 OUT=/work/study4/runs
 SETS="--eval-episodes 10 --set rollout_start_states=2000 --set updates_per_step=10 --set mbpo:rollout_start_states=100000"
-HAND="$SETS --out $OUT --jobs 2"
 OFF="--arm mpr_off=mopac,mpr.enabled=False"
 HOPPER="--tasks Hopper-v5 --steps 20000 --eval-episodes 10 --out /work/study4/hopper --jobs 1"
 stage() { echo "== $(date -u +%FT%TZ) $*"; $PY "$@" || echo "!! stage failed: $*"; }
-# (done 2026-12-23: Hopper mopac and mbpo seed 0, knob seed 1; the next session: MoPAC seed 1,
-# 2.7 h, beside MPR-off seed 0 and the knob's seed 2)
+ONE="$SETS --out $OUT --jobs 1"  # the hand runs, one at a time per lane
 lane_a() {
   stage $HOPPER --algos mopac --seeds 2
+  stage $HOPPER --algos mbpo --seeds 2
+  stage $HOPPER --algos "" $OFF --seeds 2
+  stage --tasks gaiting --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 10000 $ONE
 }
 lane_b() {
   stage $HOPPER --algos "" $OFF --seeds 1
-  stage --tasks knob --algos mopac $OFF --seeds 3 --steps 5000 $SETS --out $OUT --jobs 1
+  stage --tasks knob --algos mopac $OFF --seeds 3 --steps 5000 $ONE
+  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
+  stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $ONE
+  stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $ONE
 }
 lane_a & lane_b & wait
-stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $HAND
-stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $HAND
-stage --tasks gaiting --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 10000 $HAND
-stage $HOPPER --algos mopac,mbpo $OFF --seeds 2 --jobs 2
-stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $HAND
 echo "== $(date -u +%FT%TZ) queue done"
