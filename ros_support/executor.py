@@ -109,10 +109,9 @@ class BackgroundExecutor:
     """An executor spun by a thread until `stop()`, beside the node's own loop: callbacks on
     that thread (`threads` = 1: `single_threaded(events=events)`, no hand-over to a pool, the
     least latency, for nodes whose callbacks never block; `inline` is then moot, every callback
-    is inline) or on a
-    `PoolExecutor` of `threads` threads, except the `inline` callback groups, which run on the
-    spinning thread. `stop` joins the thread before shutting the executor down, so no callback
-    is scheduled into a closed pool."""
+    is inline) or on a `PoolExecutor` of `threads` threads, except the `inline` callback groups,
+    which run on the spinning thread. `stop` joins the thread before shutting the executor
+    down, so no callback is scheduled into a closed pool."""
 
     def __init__(self, node: Node, threads: int = 3, inline: Iterable[CallbackGroup] = (),
                  events: bool = True):
