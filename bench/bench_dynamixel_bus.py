@@ -22,7 +22,8 @@ import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
+
+from proc_stats import cpu_seconds  # bench/, this script's folder
 
 from openhand_driver.bus import DynamixelBus, Reading
 from openhand_driver.emulated_bus import EmulatedBus
@@ -147,11 +148,11 @@ def node_process(seconds: float) -> dict[str, float]:
             deadline = time.perf_counter() + 60
             while len(stamps) < 50 and time.perf_counter() < deadline:
                 executor.spin_once(timeout_sec=0.1)
-            first, first_count, cpu0 = len(stamps), len(counts), _proc_cpu(proc.pid)
+            first, first_count, cpu0 = len(stamps), len(counts), cpu_seconds(proc.pid)
             t0 = time.perf_counter()
             while time.perf_counter() - t0 < seconds:
                 executor.spin_once(timeout_sec=0.1)
-            wall, cpu = time.perf_counter() - t0, _proc_cpu(proc.pid) - cpu0
+            wall, cpu = time.perf_counter() - t0, cpu_seconds(proc.pid) - cpu0
             estop = node.create_publisher(Bool, "/estop", LATCHED_QOS)
             enable = node.create_client(SetBool, "/hand/enable")
             while not (estop.get_subscription_count() and enable.service_is_ready()):
@@ -181,12 +182,6 @@ def node_process(seconds: float) -> dict[str, float]:
             "cpu_pct_one_core": 100.0 * cpu / wall,
             "estop_ms_median": 1e3 * statistics.median(latencies),
             "estop_ms_max": 1e3 * max(latencies)}
-
-
-def _proc_cpu(pid: int) -> float:
-    """User + system CPU seconds of a process."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def main() -> None:

@@ -24,8 +24,9 @@ import sys
 import time
 from pathlib import Path
 
+from proc_stats import cpu_seconds  # bench/, this script's folder
+
 EXECUTORS = ("events", "single")
-TICKS = os.sysconf("SC_CLK_TCK")
 
 
 def _children() -> dict[int, list[int]]:
@@ -38,15 +39,6 @@ def _children() -> dict[int, list[int]]:
                 continue
             tree.setdefault(ppid, []).append(int(entry))
     return tree
-
-
-def _cpu_seconds(pid: int) -> float:
-    """utime + stime of one process (s); 0 once it has gone."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / TICKS
 
 
 def _module(pid: int) -> str:
@@ -64,7 +56,7 @@ def node_cpu(bringup: int) -> dict[str, float]:
         while todo:
             family.append(todo.pop())
             todo += tree.get(family[-1], [])
-        cpu[_module(pid)] = sum(_cpu_seconds(p) for p in family)
+        cpu[_module(pid)] = sum(cpu_seconds(p) for p in family)
     return cpu
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
+from proc_stats import cpu_seconds  # bench/, this script's folder
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image, JointState
 
@@ -65,11 +66,6 @@ def writer_throughput(root: Path, compression: str, seconds_of_data: int = 10) -
     return {"compression": compression, "messages/s": count / elapsed,
             "MB/s": size / elapsed / 1e6, "ratio": size / on_disk,
             "realtime_x": seconds_of_data / elapsed}
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def recorder_total(diagnostics: list) -> int:

@@ -127,7 +127,9 @@ def test_an_rclpy_without_the_events_executor_is_refused(node, monkeypatch):
     with pytest.raises(ValueError, match=r"rclpy 7\.1\.4 or newer.*MOPAC_ROS_EXECUTOR=single"):
         single_threaded(node.context)
     monkeypatch.setenv(EXECUTOR_VARIABLE, "single")
-    assert isinstance(single_threaded(node.context), SingleThreadedExecutor)
+    executor = single_threaded(node.context)
+    executor.shutdown()
+    assert isinstance(executor, SingleThreadedExecutor)
 
 
 @pytest.mark.parametrize("events", [True, False])
