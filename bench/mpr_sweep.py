@@ -7,7 +7,8 @@ For every setting, from the same N start states of D_env (same elite member per 
     mpr      return of the replayed weighted-mean sequence (`mpr/return`)
     gain     weighted mean of the sample returns minus `sample` (`mpr/selection_gain`, >= 0)
     replay   `mpr` minus that weighted mean (`mpr/replay_loss`): what the replay loses
-    policy   the deterministic policy, closed loop, same members and value terminal
+    policy   the deterministic policy, closed loop, same members and value terminal (and,
+             in the header, the policy's own samples a ~ pi(s): the rollout MPR-off stores)
 each with Alg. 2's open-loop replay of a_MPR and with `mpr.feedback` (the weighted deviations
 applied around the policy at the replay's own states).
 and the spread of the sample returns within a start state (std over K, mean over N) against
@@ -50,10 +51,13 @@ def sample_spread(model_env, policy, value, start, horizon, gamma, cfg) -> float
 
 
 @torch.no_grad()
-def policy_return(model_env, policy, value, start, horizon, gamma, mean_model: bool) -> float:
+def policy_return(model_env, policy, value, start, horizon, gamma, mean_model: bool,
+                  deterministic: bool) -> float:
+    """Mean return of the policy's own closed-loop rollout: its deterministic action, or its
+    samples a ~ pi(s) (what MPR-off stores)."""
     members = model_env.model.random_elites(len(start))
     ret, _, _ = discounted_return(model_env, start, members, horizon, gamma, value,
-                                  lambda t, obs: policy(obs, True)[0], mean_model)
+                                  lambda t, obs: policy(obs, deterministic)[0], mean_model)
     return float(ret.mean())
 
 
@@ -87,15 +91,20 @@ def main() -> None:
     model_env = agent.model_env
     for label, mean_model in (("sampled model", False), ("mean model", True)):
         torch.manual_seed(args.seed)
-        pol = policy_return(model_env, policy, value, start, args.horizon, gamma, mean_model)
-        print(f"\n{label}: deterministic policy return {pol:.3f}")
+        pol = policy_return(model_env, policy, value, start, args.horizon, gamma, mean_model,
+                            True)
+        torch.manual_seed(args.seed)
+        sampled = policy_return(model_env, policy, value, start, args.horizon, gamma,
+                                mean_model, False)
+        print(f"\n{label}: deterministic policy return {pol:.3f}, the policy's samples "
+              f"(MPR-off's rollout) {sampled:.3f}")
         print("  replay    sigma  lambda  spread(R)  w_max  sample    mpr   mpr-sample"
               "    gain  replay  mpr-policy")
         for replay, sigma, lam in itertools.product(args.replays.split(","),
                                                     map(float, args.noise.split(",")),
                                                     map(float, args.temperatures.split(","))):
-            mpr_cfg = dataclasses.replace(cfg.mpr, noise_std=sigma, temperature=lam,
-                                          relative_temperature=args.relative,
+            mpr_cfg = dataclasses.replace(cfg.mpr, enabled=True, noise_std=sigma,
+                                          temperature=lam, relative_temperature=args.relative,
                                           mean_model=mean_model, feedback=replay == "feedback")
             torch.manual_seed(args.seed)
             spread = sample_spread(model_env, policy, value, start, args.horizon, gamma,

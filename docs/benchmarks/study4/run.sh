@@ -9,9 +9,11 @@
 # MoPAC and MBPO seed 0.
 # Two lanes, one core each, every run on one core, and no run in both lanes: lane A takes the
 # Hopper runs (~2-2.7 h each at 20k steps) and then the gaiting baselines, lane B the short hand
-# runs. Runs stopped at a session's end resume from their checkpoints in the same lane. Lane A's
-# Hopper MPR-off stage comes last of its Hopper runs, long after lane B's first stage (MPR-off
-# seed 0) has finished, so the two never train the same run.
+# runs. Runs stopped at a session's end resume from their checkpoints in the same lane. Lane B's
+# first stage (Hopper MPR-off seed 0) finished on 2026-12-23, so lane A's MPR-off stage (seeds
+# 0-1) trains seed 1 only and the two lanes never train the same run. From 2026-12-24 lane A runs
+# that MPR-off seed before MBPO's seed 1: whether MPR helps on Hopper rests on MoPAC against
+# MPR-off; MBPO is the baseline.
 # Hopper runs use their presets (none of the hand settings), so they have their own folder.
 set -u
 # nice applies within a session's autogroup only: lower the whole study's group too
@@ -27,8 +29,8 @@ stage() { echo "== $(date -u +%FT%TZ) $*"; $PY "$@" || echo "!! stage failed: $*
 ONE="$SETS --out $OUT --jobs 1"  # the hand runs, one at a time per lane
 lane_a() {
   stage $HOPPER --algos mopac --seeds 2
-  stage $HOPPER --algos mbpo --seeds 2
   stage $HOPPER --algos "" $OFF --seeds 2
+  stage $HOPPER --algos mbpo --seeds 2
   stage --tasks gaiting --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 10000 $ONE
 }
 lane_b() {
