@@ -13,7 +13,8 @@
 # first stage (Hopper MPR-off seed 0) finished on 2026-12-23, so lane A's MPR-off stage (seeds
 # 0-1) trains seed 1 only and the two lanes never train the same run. From 2026-12-24 lane A runs
 # that MPR-off seed before MBPO's seed 1: whether MPR helps on Hopper rests on MoPAC against
-# MPR-off; MBPO is the baseline.
+# MPR-off; MBPO is the baseline. Lane B runs gaiting's MoPAC and MPR-off (an arm the issue asks
+# for) before the mean-model arm (a setting of ours, from the valve's MPR analysis).
 # Hopper runs use their presets (none of the hand settings), so they have their own folder.
 set -u
 # nice applies within a session's autogroup only: lower the whole study's group too
@@ -36,8 +37,9 @@ lane_a() {
 lane_b() {
   stage $HOPPER --algos "" $OFF --seeds 1
   stage --tasks knob --algos mopac $OFF --seeds 3 --steps 5000 $ONE
-  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
+  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
   stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $ONE
+  stage --tasks valve --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
   stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $ONE
 }
 lane_a & lane_b & wait
