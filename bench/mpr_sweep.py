@@ -12,9 +12,17 @@ For every setting, from the same N start states of D_env (same elite member per 
 each with Alg. 2's open-loop replay of a_MPR and with `mpr.feedback` (the weighted deviations
 applied around the policy at the replay's own states).
 and the spread of the sample returns within a start state (std over K, mean over N) against
-which lambda should be set, and the largest weight (1/K = uniform, 1 = argmax).
+which lambda should be set, and the largest weight (1/K = uniform, 1 = argmax). An MPR-off
+run's checkpoint works too (MPR is switched on for the sweep).
+
+--real replays the same sequences in the real MuJoCo task from the same start states (the
+simulator's state set from the observation: tasks whose observation is qpos without its first
+coordinate, then qvel, as Hopper, Walker2d and HalfCheetah by default), with the value terminal
+at the real end state: `real` is a_MPR's return there, `real-policy` its lead over the policy's
+own samples there. It says whether what MPR selects is better for real or only in the model.
 
 Run: nice -n 10 .venv/bin/python bench/mpr_sweep.py RUN_DIR [--start-states 1000] [--horizon 5]
+     [--real]
 """
 
 from __future__ import annotations
@@ -22,7 +30,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import math
 
+import gymnasium as gym
+import mujoco
 import numpy as np
 import torch
 
@@ -30,35 +41,63 @@ from mopac_core import checkpoint
 from mopac_core.agents import make_agent
 from mopac_core.config import from_dict
 from mopac_core.envs import make_env
-from mopac_core.mpr import discounted_return, model_predictive_rollouts
+from mopac_core.mpr import discounted_return, optimised_sequence
 from mopac_core.termination import termination_fn
 
 
-@torch.no_grad()
-def sample_spread(model_env, policy, value, start, horizon, gamma, cfg) -> float:
-    """Mean over start states of the std over K of the noisy samples' returns."""
-    k = cfg.num_samples
-    members = model_env.model.random_elites(len(start))
+class RealTask:
+    """The Gymnasium MuJoCo task itself, stepped from model start states: each row's full
+    physics state is kept between steps, so a batch of rows advances in lockstep."""
 
-    def noisy(t, obs):
-        act, _ = policy(obs)
-        return (act + cfg.noise_std * torch.randn_like(act)).clamp(-1.0, 1.0)
+    def __init__(self, env_id: str, obs_dim: int):
+        self.env = gym.make(env_id).unwrapped
+        self.env.reset(seed=0)
+        self.nq = self.env.model.nq
+        if obs_dim != self.nq - 1 + self.env.model.nv:
+            raise SystemExit(f"--real: {env_id}'s observation is not qpos[1:] + qvel, so its "
+                             "state cannot be set from an observation")
+        self.spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self.size = mujoco.mj_stateSize(self.env.model, self.spec)
 
-    ret, _, _ = discounted_return(model_env, start.repeat_interleave(k, 0),
-                                  members.repeat_interleave(k), horizon, gamma, value, noisy,
-                                  cfg.mean_model)
-    return float(ret.view(len(start), k).std(-1).mean())
+    @torch.no_grad()
+    def discounted_return(self, start: torch.Tensor, horizon: int, gamma: float, value,
+                          act_fn) -> float:
+        """Mean over start states [N, o] of sum_t gamma^t r_t + gamma^H V(s_H) (no reward or
+        value after a termination), with act_fn(t, obs [N, o]) -> [N, a] acting on the real
+        states."""
+        m, d = self.env.model, self.env.data
+        states = np.zeros((len(start), self.size))
+        for i, o in enumerate(start.double().numpy()):
+            self.env.set_state(np.concatenate([[0.0], o[:self.nq - 1]]), o[self.nq - 1:])
+            mujoco.mj_getState(m, d, states[i], self.spec)
+        obs, ret = start.clone(), torch.zeros(len(start))
+        alive, discount = torch.ones(len(start), dtype=torch.bool), 1.0
+        for t in range(horizon):
+            act = act_fn(t, obs).double().numpy()
+            for i in alive.nonzero().flatten().tolist():
+                mujoco.mj_setState(m, d, states[i], self.spec)
+                o, r, terminated, _, _ = self.env.step(act[i])
+                mujoco.mj_getState(m, d, states[i], self.spec)
+                obs[i] = torch.as_tensor(o, dtype=torch.float32)
+                ret[i] += discount * r
+                alive[i] = not terminated
+            discount *= gamma
+        return float((ret + discount * alive * value(obs)).mean())
 
 
 @torch.no_grad()
 def policy_return(model_env, policy, value, start, horizon, gamma, mean_model: bool,
-                  deterministic: bool) -> float:
-    """Mean return of the policy's own closed-loop rollout: its deterministic action, or its
-    samples a ~ pi(s) (what MPR-off stores)."""
+                  deterministic: bool, real: RealTask | None) -> tuple[float, float]:
+    """Mean return of the policy's own closed-loop rollout, its deterministic action or its
+    samples a ~ pi(s) (what MPR-off stores), in the model and (with `real`) in the task."""
+    def act(t: int, obs: torch.Tensor) -> torch.Tensor:
+        return policy(obs, deterministic)[0]
+
     members = model_env.model.random_elites(len(start))
-    ret, _, _ = discounted_return(model_env, start, members, horizon, gamma, value,
-                                  lambda t, obs: policy(obs, deterministic)[0], mean_model)
-    return float(ret.mean())
+    ret, _, _ = discounted_return(model_env, start, members, horizon, gamma, value, act,
+                                  mean_model)
+    return float(ret.mean()), (real.discounted_return(start, horizon, gamma, value, act)
+                               if real else math.nan)
 
 
 def main() -> None:
@@ -74,6 +113,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--replays", default="open,feedback",
                         help="open (Alg. 2's a_MPR), feedback (mpr.feedback), or both")
+    parser.add_argument("--real", action="store_true",
+                        help="also replay every sequence in the real MuJoCo task")
     args = parser.parse_args()
 
     bundle = checkpoint.load(args.run)
@@ -89,17 +130,19 @@ def main() -> None:
     print(f"{args.run}: {env_id}, {agent.env_steps} env steps, horizon {args.horizon}, "
           f"{args.start_states} start states, K {cfg.mpr.num_samples}")
     model_env = agent.model_env
+    real = RealTask(env_id, start.shape[1]) if args.real else None
     for label, mean_model in (("sampled model", False), ("mean model", True)):
         torch.manual_seed(args.seed)
-        pol = policy_return(model_env, policy, value, start, args.horizon, gamma, mean_model,
-                            True)
+        pol, pol_real = policy_return(model_env, policy, value, start, args.horizon, gamma,
+                                      mean_model, True, real)
         torch.manual_seed(args.seed)
-        sampled = policy_return(model_env, policy, value, start, args.horizon, gamma,
-                                mean_model, False)
+        sampled, sampled_real = policy_return(model_env, policy, value, start, args.horizon,
+                                              gamma, mean_model, False, real)
         print(f"\n{label}: deterministic policy return {pol:.3f}, the policy's samples "
-              f"(MPR-off's rollout) {sampled:.3f}")
+              f"(MPR-off's rollout) {sampled:.3f}"
+              + (f"; in the real task {pol_real:.3f} and {sampled_real:.3f}" if real else ""))
         print("  replay    sigma  lambda  spread(R)  w_max  sample    mpr   mpr-sample"
-              "    gain  replay  mpr-policy")
+              "    gain  replay  mpr-policy" + ("     real  real-policy" if real else ""))
         for replay, sigma, lam in itertools.product(args.replays.split(","),
                                                     map(float, args.noise.split(",")),
                                                     map(float, args.temperatures.split(","))):
@@ -107,16 +150,21 @@ def main() -> None:
                                           temperature=lam, relative_temperature=args.relative,
                                           mean_model=mean_model, feedback=replay == "feedback")
             torch.manual_seed(args.seed)
-            spread = sample_spread(model_env, policy, value, start, args.horizon, gamma,
-                                   mpr_cfg)
-            torch.manual_seed(args.seed)
-            _, stats = model_predictive_rollouts(model_env, policy, value, start, args.horizon,
-                                                 gamma, mpr_cfg)
-            print(f"  {replay:8s}  {sigma:5.2f}  {lam:6.2f}  {spread:9.3f}"
-                  f"  {stats['mpr/weight_max']:5.3f}  {stats['mpr/sample_return']:6.3f}"
-                  f"  {stats['mpr/return']:6.3f}  {stats['mpr/improvement']:+10.3f}"
-                  f"  {stats['mpr/selection_gain']:+6.3f}  {stats['mpr/replay_loss']:+6.3f}"
-                  f"  {stats['mpr/return'] - pol:+10.3f}")
+            members = model_env.model.random_elites(len(start))
+            act, sample_ret, w = optimised_sequence(model_env, policy, value, start, members,
+                                                    args.horizon, gamma, mpr_cfg)
+            ret, _, _ = discounted_return(model_env, start, members, args.horizon, gamma,
+                                          value, act, mean_model)
+            sample, mpr = float(sample_ret.mean()), float(ret.mean())
+            weighted = float((w * sample_ret).sum(-1).mean())
+            line = (f"  {replay:8s}  {sigma:5.2f}  {lam:6.2f}  {sample_ret.std(-1).mean():9.3f}"
+                    f"  {w.amax(-1).mean():5.3f}  {sample:6.3f}  {mpr:6.3f}"
+                    f"  {mpr - sample:+10.3f}  {weighted - sample:+6.3f}  {mpr - weighted:+6.3f}"
+                    f"  {mpr - pol:+10.3f}")
+            if real:
+                mpr_real = real.discounted_return(start, args.horizon, gamma, value, act)
+                line += f"  {mpr_real:7.3f}  {mpr_real - sampled_real:+11.3f}"
+            print(line)
 
 
 if __name__ == "__main__":

@@ -103,6 +103,44 @@ def discounted_return(model_env: ModelEnv, obs: torch.Tensor, members: torch.Ten
 
 
 @torch.no_grad()
+def optimised_sequence(model_env: ModelEnv, policy: TanhGaussianPolicy, value: ValueFn,
+                       s0: torch.Tensor, members: torch.Tensor, horizon: int, gamma: float,
+                       cfg: MPRConfig) -> tuple[ActFn, torch.Tensor, torch.Tensor]:
+    """K noisy samples from each start state s0 [n, o] (member `members` [n] each) and their
+    importance weights. Returns the replay act_fn(t, obs [n, o]) -> [n, a] (Alg. 2's open-loop
+    a_MPR, or with `feedback` the weighted deviations around the policy at obs), the sample
+    returns [n, K] and the weights [n, K]. The replay may be run in the model or, for a check,
+    in the real environment from the same start states."""
+    n, k, act_dim = len(s0), cfg.num_samples, policy.act_dim
+    deviations: list[torch.Tensor] = []  # with feedback: u_t - mu(s_t) per sample, per step
+
+    def noisy_policy(t: int, obs: torch.Tensor) -> torch.Tensor:
+        act, _ = policy(obs)
+        executed = (act + cfg.noise_std * torch.randn_like(act)).clamp(-1.0, 1.0)
+        if cfg.feedback:
+            deviations.append(executed - policy(obs, True)[0])
+        return executed
+
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+        sample_ret, executed, _ = discounted_return(
+            model_env, s0.repeat_interleave(k, 0), members.repeat_interleave(k), horizon,
+            gamma, value, noisy_policy, cfg.mean_model)
+    w = importance_weights(sample_ret.view(n, k), cfg.temperature, cfg.relative_temperature)
+    if cfg.feedback:
+        shift = torch.einsum("nk,tnka->tna", w, torch.stack(deviations).view(
+            horizon, n, k, act_dim))
+
+        def replay(t: int, obs: torch.Tensor) -> torch.Tensor:
+            return (policy(obs, True)[0] + shift[t]).clamp(-1.0, 1.0)
+    else:
+        a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
+
+        def replay(t: int, obs: torch.Tensor) -> torch.Tensor:
+            return a_mpr[t]
+    return replay, sample_ret.view(n, k), w
+
+
+@torch.no_grad()
 def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, value: ValueFn,
                               start_obs: torch.Tensor, horizon: int, gamma: float,
                               cfg: MPRConfig) -> tuple[Rollout, dict[str, float]]:
@@ -113,15 +151,6 @@ def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, v
     `mpr/selection_gain` (weighted mean of the sample returns minus their plain mean, >= 0: what
     the weights promise) and `mpr/replay_loss` (the replay's return minus that weighted mean:
     what replaying the weighted actions through the model keeps of it)."""
-    k, act_dim = cfg.num_samples, policy.act_dim
-    deviations: list[torch.Tensor] = []  # with feedback: u_t - mu(s_t) per sample, per step
-
-    def noisy_policy(t: int, obs: torch.Tensor) -> torch.Tensor:
-        act, _ = policy(obs)
-        executed = (act + cfg.noise_std * torch.randn_like(act)).clamp(-1.0, 1.0)
-        if cfg.feedback:
-            deviations.append(executed - policy(obs, True)[0])
-        return executed
 
     def own_policy(t: int, obs: torch.Tensor) -> torch.Tensor:
         return policy(obs)[0]
@@ -130,40 +159,20 @@ def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, v
                         "mpr/weighted_sample_return": 0.0}
     bf16 = torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16)
     for s0 in start_obs.split(cfg.chunk):
-        n = len(s0)
-        members = model_env.model.random_elites(n)
-        if not cfg.enabled:
-            with bf16:
-                ret, _, chunk_steps = discounted_return(model_env, s0, members, horizon, gamma,
-                                                        value, own_policy, cfg.mean_model)
-            steps += chunk_steps
-            stats["mpr/return"] += ret.sum().item()
-            continue
-        with bf16:
-            sample_ret, executed, _ = discounted_return(
-                model_env, s0.repeat_interleave(k, 0), members.repeat_interleave(k), horizon,
-                gamma, value, noisy_policy, cfg.mean_model)
-        w = importance_weights(sample_ret.view(n, k), cfg.temperature, cfg.relative_temperature)
-        if cfg.feedback:
-            shift = torch.einsum("nk,tnka->tna", w, torch.stack(deviations).view(
-                horizon, n, k, act_dim))
-            deviations.clear()
-
-            def replay(t: int, obs: torch.Tensor, d: torch.Tensor = shift) -> torch.Tensor:
-                return (policy(obs, True)[0] + d[t]).clamp(-1.0, 1.0)
+        members = model_env.model.random_elites(len(s0))
+        if cfg.enabled:
+            replay, sample_ret, w = optimised_sequence(model_env, policy, value, s0, members,
+                                                       horizon, gamma, cfg)
+            stats["mpr/sample_return"] += sample_ret.sum().item() / cfg.num_samples
+            stats["mpr/weight_max"] += w.amax(-1).sum().item()
+            stats["mpr/weighted_sample_return"] += (w * sample_ret).sum().item()
         else:
-            a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
-
-            def replay(t: int, obs: torch.Tensor, a: torch.Tensor = a_mpr) -> torch.Tensor:
-                return a[t]
+            replay = own_policy
         with bf16:
             ret, _, chunk_steps = discounted_return(model_env, s0, members, horizon, gamma,
                                                     value, replay, cfg.mean_model)
         steps += chunk_steps
         stats["mpr/return"] += ret.sum().item()
-        stats["mpr/sample_return"] += sample_ret.sum().item() / k
-        stats["mpr/weight_max"] += w.amax(-1).sum().item()
-        stats["mpr/weighted_sample_return"] += (w * sample_ret.view(n, k)).sum().item()
     stats = {key: v / len(start_obs) for key, v in stats.items()}
     if not cfg.enabled:
         return Rollout.collect(steps), {"mpr/return": stats["mpr/return"]}
@@ -172,4 +181,3 @@ def model_predictive_rollouts(model_env: ModelEnv, policy: TanhGaussianPolicy, v
     stats["mpr/selection_gain"] = weighted - stats["mpr/sample_return"]
     stats["mpr/replay_loss"] = stats["mpr/return"] - weighted
     return Rollout.collect(steps), stats
-

@@ -1,7 +1,7 @@
 """What a run's critic learned from, read from its checkpoint: per replay buffer (D_env, and
 D_model for the model-based agents) the rewards, the critic's value at the batch's states and at
-their next states, how sharply it depends on the action, and how far the next states lie from
-any state the environment produced.
+their next states, how sharply it depends on the action, how far the buffer's actions lie from
+the current policy's, and how far the next states lie from any state the environment produced.
 
     python -m mopac_study critic runs/study/valve/mbpo/seed0 runs/study/valve/sac/seed0
 
@@ -40,6 +40,14 @@ def nearest_distance(points: torch.Tensor, reference: torch.Tensor, scale: torch
     return torch.cat([d.masked_fill(d == 0.0, math.inf).min(1).values for d in distances])
 
 
+def action_offset(stored: torch.Tensor, mean: torch.Tensor, sampled: torch.Tensor) -> float:
+    """How far stored actions [n, a] lie from the policy's deterministic actions `mean` [n, a]
+    at their states, relative to the policy's samples `sampled` [n, a] there (root mean
+    squares): 0 = the mean action itself, 1 = as far as a sample."""
+    spread = (sampled - mean).pow(2).mean().sqrt().clamp_min(1e-12)
+    return float((stored - mean).pow(2).mean().sqrt() / spread)
+
+
 def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
     """One row per buffer of the run in `run` (its checkpoint.pt; the same rows for the same
     `seed`): `buffer`, `size`,
@@ -47,7 +55,9 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
     those rewards make), `q` (mean min_j Q_j(s, a~pi(s))), `q_next_minus_q` (mean of
     min_j Qbar_j(s', a'~pi(s')) - Q(s, a~pi(s)) over the transitions that do not terminate),
     `q_action_spread` (mean over states of the standard deviation of Q(s, a) over uniform random
-    actions), `entropy`
+    actions), `action_offset` (root mean square of the stored action minus the current policy's
+    deterministic action, over the same for the policy's own samples: 1 = the buffer's actions
+    spread about the policy as its samples do, below 1 narrower), `entropy`
     (-mean log pi(a~|s)), `s'_distance` (median distance of s' to the nearest other D_env state,
     in D_env standard deviations per dimension: for D_env the spacing of real states, for
     D_model how far predictions lie from them), `s'_outside` (share of s' with a coordinate
@@ -74,6 +84,7 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
         with torch.no_grad(), torch.random.fork_rng():
             torch.manual_seed(seed)  # the policy's samples and the random actions
             act, logp = sac.policy(batch.obs)
+            offset = action_offset(batch.act, sac.policy(batch.obs, True)[0], act)
             q = sac.q(batch.obs, act).min(0).values
             next_act, _ = sac.policy(batch.next_obs)
             q_next = sac.q_target(batch.next_obs, next_act).min(0).values
@@ -89,13 +100,15 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
             "reward_mean": float(reward.mean()), "reward_std": float(reward.std()),
             "reward_scale": float(reward.abs().mean()) / (1.0 - sac.cfg.gamma),
             "q": float(q.mean()), "q_next_minus_q": float((q_next - q)[live].mean()),
-            "q_action_spread": float(spread.mean()), "entropy": float(-logp.mean()),
+            "q_action_spread": float(spread.mean()), "action_offset": offset,
+            "entropy": float(-logp.mean()),
             "s'_distance": float(distance.median()), "s'_outside": float(outside.float().mean())})
     return rows
 
 
 COLUMNS = ("buffer", "size", "alpha", "real_ratio", "reward_mean", "reward_std", "reward_scale",
-           "q", "q_next_minus_q", "q_action_spread", "entropy", "s'_distance", "s'_outside")
+           "q", "q_next_minus_q", "q_action_spread", "action_offset", "entropy", "s'_distance",
+           "s'_outside")
 
 
 def table(rows: Sequence[dict[str, float | str]]) -> str:

@@ -10,6 +10,7 @@ from mopac_core.mpr import (
     discounted_return,
     importance_weights,
     model_predictive_rollouts,
+    optimised_sequence,
 )
 from mopac_core.networks import TanhGaussianPolicy, ValueNet
 from tests.mopac_core.known_models import PointMass, ZeroPolicy
@@ -54,6 +55,29 @@ def test_optimised_sequence_beats_the_mean_sample_and_stays_in_bounds():
     # the first optimised action drives s_0 towards the goal
     first = rollout.obs[:, 0] == 0
     assert rollout.act[first, 0].mean() > 0.5
+
+
+@pytest.mark.parametrize("feedback", [False, True])
+def test_the_optimised_sequence_replayed_is_what_mpr_stores(feedback):
+    """`optimised_sequence`'s replay, run through the model from the same start states and
+    members with the same random draws, gives exactly the transitions MPR stores, so a check
+    that replays it elsewhere (bench/mpr_sweep.py --real) replays what training learns from."""
+    model = PointMass(goal=1.0)
+    env = ModelEnv(model, model.terminated)
+    policy = TanhGaussianPolicy(2, 1, (16,))
+    start = torch.randn(40, 2)
+    cfg = MPRConfig(num_samples=32, noise_std=0.5, temperature=0.1, feedback=feedback)
+    torch.manual_seed(1)
+    stored, stats = model_predictive_rollouts(env, policy, _zero_value, start, 3, 0.9, cfg)
+    torch.manual_seed(1)
+    members = model.random_elites(len(start))
+    replay, sample_ret, w = optimised_sequence(env, policy, _zero_value, start, members, 3,
+                                               0.9, cfg)
+    ret, executed, _ = discounted_return(env, start, members, 3, 0.9, _zero_value, replay)
+    assert sample_ret.shape == w.shape == (40, 32)
+    torch.testing.assert_close(stored.act, executed.reshape(-1, 1))
+    assert stats["mpr/return"] == pytest.approx(ret.mean().item(), abs=1e-6)
+    assert stats["mpr/sample_return"] == pytest.approx(sample_ret.mean().item(), abs=1e-6)
 
 
 def test_lambda_to_zero_reproduces_the_best_sample_return():

@@ -29,6 +29,16 @@ def test_nearest_distance_skips_the_point_itself_and_scales_each_dimension():
     assert torch.allclose(distance, torch.tensor([1.0, 1.25 ** 0.5]))
 
 
+def test_action_offset_is_the_distance_from_the_mean_action_in_units_of_a_sample():
+    mean, sampled = torch.zeros(1000, 2), torch.randn(1000, 2) * 0.3
+    assert critic.action_offset(mean, mean, sampled) == 0.0
+    assert abs(critic.action_offset(sampled, mean, sampled) - 1.0) < 1e-6
+    assert abs(critic.action_offset(mean + 2.0 * sampled, mean, sampled) - 2.0) < 1e-6
+    # a weighted mean of K samples sits nearer the mean action than one sample
+    averaged = (torch.randn(1000, 16, 2) * 0.3).mean(1)
+    assert critic.action_offset(averaged, mean, sampled) < 0.5
+
+
 def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
     mbpo, sac = tmp_path / "mbpo", tmp_path / "sac"
     _train(mbpo, "mbpo")
@@ -49,6 +59,9 @@ def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
     assert 0.5 < env["reward_mean"] <= 1.0
     assert abs(env["reward_scale"] - env["reward_mean"] / 0.01) < 1e-3
     assert 0.0 < env["s'_distance"] < 10.0
+    # MBPO's D_model holds the policy's own samples (of recent policies): they spread about the
+    # current policy's mean action about as its samples do
+    assert 0.5 < model["action_offset"] < 2.0
 
     out = subprocess.run([sys.executable, "-m", "mopac_study", "critic", str(mbpo)],
                          capture_output=True, text=True, timeout=300, check=True).stdout

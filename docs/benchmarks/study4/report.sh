@@ -16,7 +16,7 @@ hand() {
 }
 hopper() {
   $STUDY --tasks Hopper-v5 --algos mopac,mbpo --arm mpr_off=mopac,mpr.enabled=False --seeds 2 \
-    --steps 20000 "$@"
+    --steps 20000 --threshold Hopper-v5=1000 "$@"
 }
 hand --out /work/study4/runs --archive docs/benchmarks/study4
 [ -d /work/study4/hopper ] && hopper --out /work/study4/hopper --archive docs/benchmarks/study4/hopper
