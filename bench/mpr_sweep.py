@@ -17,9 +17,11 @@ run's checkpoint works too (MPR is switched on for the sweep).
 
 --real replays the same sequences in the real MuJoCo task from the same start states (the
 simulator's state set from the observation: tasks whose observation is qpos without its first
-coordinate, then qvel, as Hopper, Walker2d and HalfCheetah by default), with the value terminal
-at the real end state: `real` is a_MPR's return there, `real-policy` its lead over the policy's
-own samples there. It says whether what MPR selects is better for real or only in the model.
+coordinate, then qvel, as Hopper, Walker2d and HalfCheetah by default; Hopper's observation
+clips the velocities to +-10, so a rare start state is set with a clipped velocity), with the
+value terminal at the real end state: `real` is a_MPR's return there, `real-policy` its lead over
+the policy's own samples there. It says whether what MPR selects is better for real or only in
+the model.
 
 Run: nice -n 10 .venv/bin/python bench/mpr_sweep.py RUN_DIR [--start-states 1000] [--horizon 5]
      [--real]
