@@ -14,7 +14,11 @@
 # 0-1) trains seed 1 only and the two lanes never train the same run. From 2026-12-24 lane A runs
 # that MPR-off seed before MBPO's seed 1: whether MPR helps on Hopper rests on MoPAC against
 # MPR-off; MBPO is the baseline. Lane B runs gaiting's MoPAC and MPR-off (an arm the issue asks
-# for) before the mean-model arm (a setting of ours, from the valve's MPR analysis).
+# for) before the mean-model arm (a setting of ours, from the valve's MPR analysis), and before
+# the bf16 arm's seeds 1-2: this machine (AMD EPYC family 25 model 1, AVX2, no AVX-512) emulates
+# bfloat16, a paper-sized MPR took 691 s against 41 s in float32, so a bf16 run costs about twice
+# a float32 one here, and its question (does bf16 learn as float32 does) only decides the default
+# on CPUs with native bfloat16.
 # Hopper runs use their presets (none of the hand settings), so they have their own folder.
 set -u
 # nice applies within a session's autogroup only: lower the whole study's group too
@@ -37,10 +41,13 @@ lane_a() {
 lane_b() {
   stage $HOPPER --algos "" $OFF --seeds 1
   stage --tasks knob --algos mopac $OFF --seeds 3 --steps 5000 $ONE
-  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
+  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 1 --steps 5000 $ONE
   stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $ONE
+  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
   stage --tasks valve --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
   stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $ONE
 }
-lane_a & lane_b & wait
+# LANES="b" ./run.sh restarts one lane alone (after its stages changed), the other running on
+for lane in ${LANES:-a b}; do "lane_$lane" & done
+wait
 echo "== $(date -u +%FT%TZ) queue done"
