@@ -13,9 +13,11 @@
 # first stage (Hopper MPR-off seed 0) finished on 2026-12-23, so lane A's MPR-off stage (seeds
 # 0-1) trains seed 1 only and the two lanes never train the same run. From 2026-12-24 lane A runs
 # that MPR-off seed before MBPO's seed 1: whether MPR helps on Hopper rests on MoPAC against
-# MPR-off; MBPO is the baseline. Lane B runs gaiting's MoPAC and MPR-off (an arm the issue asks
-# for) before the mean-model arm (a setting of ours, from the valve's MPR analysis), and before
-# the bf16 arm's seeds 1-2: this machine (AMD EPYC family 25 model 1, AVX2, no AVX-512) emulates
+# MPR-off; MBPO is the baseline. From 2026-12-24 02:55 UTC (a new machine; MBPO's seed 1 was lost
+# with the old one, unfinished) lane A runs the gaiting baselines first: a Hopper run takes 2-3.1 h
+# of a core, as long as a session, and is lost with the machine when it does not finish inside
+# one. Lane B runs gaiting's MoPAC and MPR-off (an arm the issue asks for) before the
+# mean-model arm (a setting of ours, from the valve's MPR analysis), and before the bf16 arm's seeds 1-2: this machine (AMD EPYC family 25 model 1, AVX2, no AVX-512) emulates
 # bfloat16, a paper-sized MPR took 691 s against 41 s in float32, so a bf16 run costs about twice
 # a float32 one here, and its question (does bf16 learn as float32 does) only decides the default
 # on CPUs with native bfloat16.
@@ -35,8 +37,8 @@ ONE="$SETS --out $OUT --jobs 1"  # the hand runs, one at a time per lane
 lane_a() {
   stage $HOPPER --algos mopac --seeds 2
   stage $HOPPER --algos "" $OFF --seeds 2
-  stage $HOPPER --algos mbpo --seeds 2
   stage --tasks gaiting --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 10000 $ONE
+  stage $HOPPER --algos mbpo --seeds 2
 }
 lane_b() {
   stage $HOPPER --algos "" $OFF --seeds 1
