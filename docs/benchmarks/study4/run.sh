@@ -17,10 +17,11 @@
 # with the old one, unfinished) lane A runs the gaiting baselines first: a Hopper run takes 2-3.1 h
 # of a core, as long as a session, and is lost with the machine when it does not finish inside
 # one. Lane B runs gaiting's MoPAC and MPR-off (an arm the issue asks for) before the
-# mean-model arm (a setting of ours, from the valve's MPR analysis), and before the bf16 arm's seeds 1-2: this machine (AMD EPYC family 25 model 1, AVX2, no AVX-512) emulates
-# bfloat16, a paper-sized MPR took 691 s against 41 s in float32, so a bf16 run costs about twice
-# a float32 one here, and its question (does bf16 learn as float32 does) only decides the default
-# on CPUs with native bfloat16.
+# mean-model arm (a setting of ours, from the valve's MPR analysis), and before the bf16 arm's
+# seeds 1-2: this machine (AMD EPYC family 25 model 1, AVX2, no AVX-512) emulates bfloat16, a
+# paper-sized MPR took 691 s against 41 s in float32, so a bf16 run costs about twice a float32
+# one here, and its question (does bf16 learn as float32 does) only decides the default on CPUs
+# with native bfloat16.
 # Hopper runs use their presets (none of the hand settings), so they have their own folder.
 set -u
 # nice applies within a session's autogroup only: lower the whole study's group too
