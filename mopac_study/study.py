@@ -65,9 +65,10 @@ TASKS: dict[str, Task] = {
                  "episodes (`random`): 1.5 is over three times the best random episode and about "
                  "half of the scripted gait"),
     "gaiting": Task("OpenHandGaiting-v0", 2.0,
-                    "scripted finger gait 5.8 rad; random actions: mean 0.05, std 0.47, max "
-                    "1.18 rad over 100 episodes (`random --seed 1000`): 2.0 rad is above every "
-                    "random episode and ~4 std of one"),
+                    "scripted finger gait 3.6-6.1 rad over 12 seeded starts (5.8 from the one "
+                    "start of the scene before 2026-12-24); random actions: mean 0.06, std 0.45, "
+                    "max 1.04 rad over 100 episodes (`random --seed 1000`; 0.05, 0.47, 1.18 "
+                    "before): 2.0 rad is above every random episode and ~4 std of one"),
 }
 """Measured on the scenes with the valve and knob at 0.405 m (2026-12-18, after the finger-trap
 fix); the thresholds are those fixed before: on the scenes 15 mm lower, valve scripted 5.2-11.5,

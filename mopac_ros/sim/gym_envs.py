@@ -33,12 +33,13 @@ class OpenHandEnv(gym.Env):
 
     Episodes begin as on the robot, where nothing resets the valve: `reset()` holds the hand
     HOME_TIME s at HOME_POSE (the env node's `home_time`, `home_pose`) and leaves the valve or knob
-    where the last episode left it; in `gaiting` the apple goes back into the start grasp, as the
-    crane puts it before every episode of the graph. `reset(seed=...)` (and the first reset)
-    restarts the scene: open hand, a random valve angle. A gaiting episode terminates on a drop;
-    every episode is truncated after EPISODE_STEPS (by the TimeLimit wrapper `gym.make` adds).
-    The env's `np_random` drives everything random (start valve angle, domain randomisation,
-    sensor noise), so a seed fixes the episodes that follow it.
+    where the last episode left it; in `gaiting` the crane draws the apple, lying at a random yaw
+    and offset below the hand, into the start grasp, as before every episode of the graph.
+    `reset(seed=...)` (and the first reset) restarts the scene: open hand, a random valve angle.
+    A gaiting episode terminates on a drop; every episode is truncated after EPISODE_STEPS (by
+    the TimeLimit wrapper `gym.make` adds).
+    The env's `np_random` drives everything random (start valve angle or apple pose, domain
+    randomisation, sensor noise), so a seed fixes the episodes that follow it.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"],

@@ -49,6 +49,8 @@ palm (the winch sags 4 mm under its weight); lowered, the rope is slack once the
 grasp."""
 GRASP_TOLERANCE = 0.03
 """Largest drop (m) of the apple below where the rope held it that still counts as grasped."""
+START_OFFSET = 0.01
+"""Farthest (m, in x and in y) the apple lies off the rope's line before a gaiting reset lifts it"""
 
 
 class HandSim:
@@ -86,7 +88,6 @@ class HandSim:
         self._object_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "apple")
         self.has_object = self._object_body >= 0
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
-        self._start_state = self._start_grasp_state() if self.has_object else None
         self.reset()
 
     # --- time and stepping -------------------------------------------------------------------
@@ -210,7 +211,8 @@ class HandSim:
 
     # --- resets ------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Start state: open hand; a random valve angle; in `gaiting` the apple in the start grasp.
+        """Start state: open hand; a random valve angle; in `gaiting` the apple in the start grasp
+        (`start_grasp`).
 
         Redraws randomised model parameters first (a no-op with randomisation off).
         """
@@ -218,7 +220,7 @@ class HandSim:
         self.model.opt.disableactuator = 0  # servos and winch torque on
         self.enabled = True
         if self.has_object:
-            mujoco.mj_setState(self.model, self.data, self._start_state, STATE_SPEC)
+            self.start_grasp()
         else:
             self._open_hand()
             if self.has_valve:
@@ -232,10 +234,19 @@ class HandSim:
             self.data.qpos[adr] = rest
         mujoco.mj_forward(self.model, self.data)
 
-    def _start_grasp_state(self) -> np.ndarray:
-        """Integration state of the gaiting start (nominal model): the crane puts the apple, lying
-        below the open hand, into the start grasp once; every reset then restores this state."""
+    def start_grasp(self) -> None:
+        """The gaiting start as the crane makes it before every episode on the robot: the apple
+        lies below the open hand at a random yaw, up to START_OFFSET off the rope's line (drawn
+        with `rng`), and the whole crane sequence draws it up into the start grasp (~12 s of sim
+        time, ~30 ms of wall time). Contact makes every grasp a little different, so episodes
+        from the same policy differ as they do on the hand (the scripted finger gait turns the
+        apple 4.6-6.5 rad from such starts). Raises RuntimeError if the crane fails."""
         self._open_hand()
+        apple = self.model.joint("apple").qposadr[0]
+        self.data.qpos[apple:apple + 2] += self.rng.uniform(-START_OFFSET, START_OFFSET, 2)
+        yaw = self.rng.uniform(0.0, 2.0 * math.pi)
+        self.data.qpos[apple + 3:apple + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+        mujoco.mj_forward(self.model, self.data)
         crane = SimCrane(self)
         crane.start()
         while crane.running:
@@ -243,9 +254,6 @@ class HandSim:
         done, message = crane.result
         if not done:
             raise RuntimeError(f"no start grasp: {message}")
-        state = np.empty(mujoco.mj_stateSize(self.model, STATE_SPEC))
-        mujoco.mj_getState(self.model, self.data, state, STATE_SPEC)
-        return state
 
     # --- camera ------------------------------------------------------------------------------
     def render(self, width: int = 640, height: int = 480, camera: str = CAMERA) -> np.ndarray:
@@ -278,8 +286,6 @@ class HandSim:
             renderer.close()
         self._renderers.clear()
 
-
-STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 

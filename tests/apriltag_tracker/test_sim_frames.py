@@ -51,13 +51,12 @@ def truth_in_palm(sim: HandSim) -> np.ndarray:
 
 
 def place_apple(sim: HandSim, turn: float, drop: float = 0.0) -> None:
-    """Turn the apple by `turn` rad about the palm axis from its start orientation and lower it
-    by `drop` m (out of the fingers, as if hanging from the crane's rope)."""
+    """Turn the apple to `turn` rad about the palm axis (from the scene's orientation; a reset's
+    start grasp has a random one) and lower it by `drop` m (out of the fingers, as if hanging
+    from the crane's rope)."""
     sim.reset()
     joint = sim.model.joint("apple").qposadr[0]
-    w, x, y, z = sim.data.qpos[joint + 3: joint + 7]
-    rotation = rotation_about([0, 0, 1], turn) @ matrix_from_quaternion([x, y, z, w])
-    qx, qy, qz, qw = quaternion_from_matrix(rotation)
+    qx, qy, qz, qw = quaternion_from_matrix(rotation_about([0, 0, 1], turn))
     sim.data.qpos[joint + 2] -= drop
     sim.data.qpos[joint + 3: joint + 7] = [qw, qx, qy, qz]
     mujoco.mj_forward(sim.model, sim.data)

@@ -22,6 +22,8 @@ def sim():
 @pytest.mark.parametrize("twist", [0.0, 0.35, -0.35])
 def test_detected_tag_pose_matches_ground_truth(sim, twist):
     sim.reset()
+    site = sim.data.site("tag")
+    start_yaw = np.degrees(np.arctan2(site.xmat[3], site.xmat[0]))  # a reset's is random
     sim.set_goals([twist, 0.6, 0.0, 0.0] if twist else [0.0, 0.6, 0.6, 0.6])
     sim.step(1.0)
     gray = cv2.cvtColor(sim.render(640, 480), cv2.COLOR_RGB2GRAY)
@@ -32,14 +34,13 @@ def test_detected_tag_pose_matches_ground_truth(sim, twist):
     camera_position, camera_rotation = sim.camera_pose()
     position = camera_position + camera_rotation @ detections[0].pose_t.ravel()
     rotation = camera_rotation @ detections[0].pose_R
-    site = sim.data.site("tag")
     assert np.linalg.norm(position - site.xpos) < 0.005
     error = rotation.T @ site.xmat.reshape(3, 3)
     angle = np.degrees(np.arccos(np.clip((np.trace(error) - 1) / 2, -1, 1)))
     assert angle < 3.0
     # the apple really turned with the power pair (the test is not of a static scene)
-    yaw = np.degrees(np.arctan2(site.xmat[3], site.xmat[0]))
-    assert yaw == pytest.approx(np.degrees(twist), abs=6.0)
+    turned = (np.degrees(np.arctan2(site.xmat[3], site.xmat[0])) - start_yaw + 180) % 360 - 180
+    assert turned == pytest.approx(np.degrees(twist), abs=6.0)
 
 
 def test_small_frames_render_at_the_requested_size(sim):
