@@ -23,10 +23,15 @@
 # one here, and its question (does bf16 learn as float32 does) only decides the default on CPUs
 # with native bfloat16.
 # Hopper runs use their presets (none of the hand settings), so they have their own folder.
+# From 2026-12-24 03:25 UTC: frozen 5bda6ba, whose gaiting resets run the crane from a random rest
+# pose of the apple (before, every gaiting episode began from one state); valve and knob train
+# bit-identically to 35499ac's (750 steps of mopac and mbpo on each: every progress.csv value
+# but wall time and every checkpoint tensor equal). The gaiting runs of 35499ac are superseded
+# (/work/study4/superseded/gaiting_single_start) and gaiting starts again from seed 0.
 set -u
 # nice applies within a session's autogroup only: lower the whole study's group too
 echo 19 > /proc/self/autogroup 2>/dev/null || true
-cd /work/frozen/${COMMIT:-35499ac}
+cd /work/frozen/${COMMIT:-5bda6ba}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST MUJOCO_GL=egl OMP_NUM_THREADS=1
 PY="nice -n 19 /work/main/.venv/bin/python -m mopac_study tasks"
 OUT=/work/study4/runs

@@ -4,14 +4,15 @@
 # done, so only what is missing is trained), then the queue and the load log, in the background.
 # Run from the main checkout after `make install`: docs/benchmarks/study4/setup.sh
 set -eu
-COMMIT=35499ac
+COMMIT=5bda6ba
 cd /work/main
 [ -d /work/frozen/$COMMIT ] || git worktree add --detach /work/frozen/$COMMIT $COMMIT
 mkdir -p /work/study4/runs
 cp docs/benchmarks/study4/{run.sh,report.sh,load.sh} /work/study4/
 # the hand runs' archive is study4/TASK/..., the Hopper runs' study4/hopper/Hopper-v5/...
 (cd docs/benchmarks/study4 && find . -name eval_final.json -printf '%h\n') | while read -r run; do
-  case $run in ./hopper/*) dest=/work/study4/$run ;; *) dest=/work/study4/runs/$run ;; esac
+  case $run in ./superseded/*) continue ;; ./hopper/*) dest=/work/study4/$run ;;
+    *) dest=/work/study4/runs/$run ;; esac
   [ -e "$dest" ] || { mkdir -p "$dest"
     cp docs/benchmarks/study4/"$run"/* "$dest/"; }  # the archive holds the RECORD only
 done
