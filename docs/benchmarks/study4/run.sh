@@ -44,6 +44,11 @@ lane_a() {
   stage $HOPPER --algos mopac --seeds 2
   stage $HOPPER --algos "" $OFF --seeds 2
   stage --tasks gaiting --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 10000 $ONE
+  # Hopper's second ablation: a third seed of MoPAC and MPR-off, then one MPR setting changed at
+  # a time from MoPAC's preset (temperature, K, sigma), seed 0 each, then MBPO's seed 1
+  stage $HOPPER --algos mopac $OFF --seeds 3
+  stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 \
+    --arm mpr_k20=mopac,mpr.num_samples=20 --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
   stage $HOPPER --algos mbpo --seeds 2
 }
 lane_b() {
