@@ -56,6 +56,7 @@ lane_b() {
   stage --tasks knob --algos mopac $OFF --seeds 3 --steps 5000 $ONE
   stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 1 --steps 5000 $ONE
   stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $ONE
+  stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
   stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
   stage --tasks valve --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
   stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $ONE
