@@ -30,7 +30,7 @@ import csv
 import json
 import math
 import shutil
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -83,7 +83,8 @@ SUMMARY_COLUMNS = ("task", "algo", "seeds", "seed_ids", "partial", "env_steps", 
                    "reached", "steps_to_threshold", "steps_to_threshold_per_seed",
                    "final_return", "final_ci95_low", "final_ci95_high", "final_per_seed",
                    "final30_return", "final30_ci95_low", "final30_ci95_high", "final30_per_seed",
-                   "wall_s_per_run", "wall_s_total")
+                   "window", "window_return", "window_ci95_low", "window_ci95_high",
+                   "window_per_seed", "wall_s_per_run", "wall_s_total")
 FINAL_EPISODES, FINAL_SEED = 30, 123_456
 """the final policy of every finished run is evaluated again on this many fresh deterministic
 episodes from this seed (`final_evaluation`)"""
@@ -355,10 +356,34 @@ def steps_to_threshold(steps: np.ndarray, returns: np.ndarray, threshold: float)
     return float(steps[hit[0]]) if len(hit) else math.nan
 
 
-def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = None
-              ) -> list[dict[str, object]]:
+def window_mean(steps: np.ndarray, returns: np.ndarray, window: tuple[int, int]) -> float:
+    """Mean eval return of a curve at env steps lo..hi (inclusive); nan until it reached hi. On
+    a task whose single evaluations swing (Hopper's by 2x between epochs) this varies less
+    between seeds than the last evaluation does."""
+    lo, hi = window
+    inside = (steps >= lo) & (steps <= hi)
+    return float(returns[inside].mean()) if len(steps) and steps[-1] >= hi and inside.any() \
+        else math.nan
+
+
+def _mean_ci(values: Sequence[float], prefix: str) -> dict[str, object]:
+    """The `{prefix}_return`, `_ci95_low`, `_ci95_high` and `_per_seed` columns of a row."""
+    if not len(values):
+        return {f"{prefix}_return": "", f"{prefix}_ci95_low": "", f"{prefix}_ci95_high": "",
+                f"{prefix}_per_seed": ""}
+    mean, half = ci95(values)
+    return {f"{prefix}_return": round(mean, 3),
+            f"{prefix}_ci95_low": round(mean - half, 3) if not math.isnan(half) else "",
+            f"{prefix}_ci95_high": round(mean + half, 3) if not math.isnan(half) else "",
+            f"{prefix}_per_seed": " ".join(f"{v:.3f}" for v in values)}
+
+
+def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = None,
+              windows: dict[str, tuple[int, int]] | None = None) -> list[dict[str, object]]:
     """One row per (task, line) over its `results_of` runs (`partial` counts the others that
-    have logged an epoch)."""
+    have logged an epoch); with a window (lo, hi) for the task, also the mean over seeds of
+    each run's `window_mean` (runs that have not reached hi left out)."""
+    windows = windows or {}
     rows = []
     groups: dict[tuple[str, str], list[RunSpec]] = {}
     for spec in specs:
@@ -373,7 +398,6 @@ def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = No
         reach = [steps_to_threshold(x, y, threshold) if threshold is not None else math.nan
                  for x, y in curves]
         reached = [r for r in reach if not math.isnan(r)]
-        final, half = ci95([y[-1] for _, y in curves])
         finished = [s for s in logged if _logged_steps(s) >= s.steps]
         evaluations = [final_evaluation(s) for s in finished]
         lost = [s.folder for s, r in zip(finished, evaluations, strict=True) if r is None]
@@ -382,7 +406,9 @@ def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = No
                              f"of their last epoch: {', '.join(lost)} (archive a study with "
                              "--archive, which evaluates its finished runs first)")
         final30 = [r.mean() for r in evaluations]
-        mean30, half30 = ci95(final30) if final30 else (math.nan, math.nan)
+        window = windows.get(task)
+        in_window = [] if window is None else [
+            m for m in (window_mean(x, y, window) for x, y in curves) if not math.isnan(m)]
         rows.append({
             "task": task, "algo": algo, "seeds": len(curves),
             "seed_ids": " ".join(str(s.seed) for s in logged),
@@ -393,14 +419,9 @@ def summarize(specs: Sequence[RunSpec], thresholds: dict[str, float] | None = No
             "steps_to_threshold": round(float(np.mean(reached))) if reached else "",
             "steps_to_threshold_per_seed": " ".join("-" if math.isnan(r) else str(int(r))
                                                     for r in reach),
-            "final_return": round(final, 3),
-            "final_ci95_low": round(final - half, 3) if not math.isnan(half) else "",
-            "final_ci95_high": round(final + half, 3) if not math.isnan(half) else "",
-            "final_per_seed": " ".join(f"{y[-1]:.3f}" for _, y in curves),
-            "final30_return": round(mean30, 3) if final30 else "",
-            "final30_ci95_low": round(mean30 - half30, 3) if not math.isnan(half30) else "",
-            "final30_ci95_high": round(mean30 + half30, 3) if not math.isnan(half30) else "",
-            "final30_per_seed": " ".join(f"{r:.3f}" for r in final30),
+            **_mean_ci([y[-1] for _, y in curves], "final"), **_mean_ci(final30, "final30"),
+            "window": "" if window is None else f"{window[0]}-{window[1]}",
+            **_mean_ci(in_window, "window"),
             "wall_s_per_run": round(float(np.mean(walls))), "wall_s_total": round(sum(walls)),
         })
     return rows
@@ -414,20 +435,26 @@ def write_summary(rows: Sequence[dict[str, object]], out: str | Path) -> tuple[P
         writer = csv.DictWriter(f, SUMMARY_COLUMNS)
         writer.writeheader()
         writer.writerows(rows)
+    windowed = any(r["window"] for r in rows)
     lines = ["| task | algo | seeds | steps | threshold | reached | steps to threshold "
              "(mean of seeds that reached; per seed) | final eval return (95 % CI) | "
              f"final policy, {FINAL_EPISODES} fresh episodes (95 % CI over seeds) | "
-             "wall s/run |", "|" + "---|" * 10]
+             + ("eval return, mean over a window of steps (95 % CI over seeds) | " if windowed
+                else "") + "wall s/run |", "|" + "---|" * (10 + windowed)]
+
+    def cell(r: dict[str, object], prefix: str) -> str:
+        ci = (f" [{r[f'{prefix}_ci95_low']}, {r[f'{prefix}_ci95_high']}]"
+              if r[f"{prefix}_ci95_low"] != "" else "")
+        return f"{r[f'{prefix}_return'] if r[f'{prefix}_return'] != '' else '-'}{ci}"
+
     for r in rows:
-        ci = (f" [{r['final_ci95_low']}, {r['final_ci95_high']}]"
-              if r["final_ci95_low"] != "" else "")
-        ci30 = (f" [{r['final30_ci95_low']}, {r['final30_ci95_high']}]"
-                if r["final30_ci95_low"] != "" else "")
         seeds = f"{r['seeds']}" + (f" (+{r['partial']} unfinished)" if r["partial"] else "")
+        window = f"{r['window']}: {cell(r, 'window')} | " if r["window"] else \
+            ("- | " if windowed else "")
         lines.append(f"| {r['task']} | {r['algo']} | {seeds} | {r['env_steps']} | "
                      f"{r['threshold']} | {r['reached']} | {r['steps_to_threshold'] or '-'} "
-                     f"({r['steps_to_threshold_per_seed']}) | {r['final_return']}{ci} | "
-                     f"{r['final30_return'] or '-'}{ci30} | {r['wall_s_per_run']} |")
+                     f"({r['steps_to_threshold_per_seed']}) | {cell(r, 'final')} | "
+                     f"{cell(r, 'final30')} | {window}{r['wall_s_per_run']} |")
     lines += ["", *_target_lines(rows)]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     return out / "summary.csv", out / "summary.md"
@@ -449,22 +476,34 @@ def _target_lines(rows: Sequence[dict[str, object]]) -> list[str]:
             else:
                 ratio = "n/a (not reached by every algorithm)"
             which = "final30" if mopac["final30_per_seed"] and r["final30_per_seed"] else "final"
-            mine, theirs = (np.array(str(x[f"{which}_per_seed"]).split(), float)
-                            for x in (mopac, r))
-            diff, half = diff_ci95(mine, theirs)
-            interval = f" [{diff - half:.3f}, {diff + half:.3f}]" if not math.isnan(half) else ""
-            paired = ""
-            if mopac["seed_ids"] == r["seed_ids"] and len(mine) >= 2:
-                # the same seeds give both lines the same start states and warm-up data
-                mean, width = ci95(mine - theirs)
-                paired = f"; paired by seed: [{mean - width:.3f}, {mean + width:.3f}]"
             source = (f"final policies over {FINAL_EPISODES} episodes" if which == "final30"
                       else "last evaluation")
-            lines.append(f"- {task}: MoPAC steps to threshold / {algo}'s = {ratio} "
-                         f"(reached {mopac['reached']} vs {r['reached']}); {source}: "
-                         f"{mopac[f'{which}_return']} vs {r[f'{which}_return']}, difference "
-                         f"{diff:.3f}{interval} (95 % Welch interval over seeds{paired})")
+            line = (f"- {task}: MoPAC steps to threshold / {algo}'s = {ratio} "
+                    f"(reached {mopac['reached']} vs {r['reached']}); {source}: "
+                    + _difference(mopac, r, which))
+            if mopac["window_per_seed"] and r["window_per_seed"]:
+                line += f"; evaluations over {r['window']} steps: " + \
+                    _difference(mopac, r, "window")
+            lines.append(line)
     return lines
+
+
+def _difference(mopac: dict[str, object], other: dict[str, object], prefix: str) -> str:
+    """'A vs B, difference D [low, high] (...)' of two rows' `{prefix}` per-seed values: the
+    Welch interval, and the paired one where both rows have the same seeds."""
+    mine, theirs = (np.array(str(x[f"{prefix}_per_seed"]).split(), float)
+                    for x in (mopac, other))
+    diff, half = diff_ci95(mine, theirs)
+    interval = f" [{diff - half:.3f}, {diff + half:.3f}]" if not math.isnan(half) else ""
+    paired = ""
+    seeds = str(mopac["seed_ids"]).split()
+    if mopac["seed_ids"] == other["seed_ids"] and len(mine) == len(theirs) == len(seeds) >= 2:
+        # the same seeds give both lines the same start states and warm-up data (a window
+        # leaves out runs that have not reached its end: then no pairing)
+        mean, width = ci95(mine - theirs)
+        paired = f"; paired by seed: [{mean - width:.3f}, {mean + width:.3f}]"
+    return (f"{mopac[f'{prefix}_return']} vs {other[f'{prefix}_return']}, difference "
+            f"{diff:.3f}{interval} (95 % Welch interval over seeds{paired})")
 
 
 def plot_task(specs: Sequence[RunSpec], task: str, out: str | Path,
@@ -527,10 +566,10 @@ def archive(specs: Sequence[RunSpec], out: str | Path, dest: str | Path) -> list
     return written
 
 
-def report(specs: Sequence[RunSpec], out: str | Path,
-           thresholds: dict[str, float] | None = None) -> list[Path]:
+def report(specs: Sequence[RunSpec], out: str | Path, thresholds: dict[str, float] | None = None,
+           windows: dict[str, tuple[int, int]] | None = None) -> list[Path]:
     """Write summary.csv, summary.md and TASK.png for every task with results; return paths."""
-    rows = summarize(specs, thresholds)
+    rows = summarize(specs, thresholds, windows)
     paths = list(write_summary(rows, out))
     for task in dict.fromkeys(s.task for s in specs):
         png = plot_task([s for s in specs if s.task == task], task, Path(out) / f"{task}.png",
@@ -561,12 +600,21 @@ def random_returns(env_id: str, episodes: int, seed: int = 0) -> np.ndarray:
 
 
 # -- command line ------------------------------------------------------------------------------
-def _per_task(items: Sequence[str], cast: type, option: str) -> dict[str, Any]:
+def _per_task(items: Sequence[str], cast: Callable[[str], Any], option: str
+              ) -> dict[str, Any]:
     """TASK=VALUE items of `option` as {task: cast(VALUE)}; exits naming the option if malformed."""
     try:
         return {k: cast(v) for k, _, v in (item.partition("=") for item in items)}
     except ValueError:
         raise SystemExit(f"{option} expects TASK=VALUE, got {list(items)}") from None
+
+
+def _window(text: str) -> tuple[int, int]:
+    """--window's LO:HI as (lo, hi), lo < hi; ValueError otherwise."""
+    lo, hi = (int(x) for x in text.split(":"))
+    if not 0 <= lo < hi:
+        raise ValueError(f"a window needs 0 <= LO < HI, got {text}")
+    return lo, hi
 
 
 def _budgets(text: str) -> int | dict[str, int]:
@@ -596,6 +644,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                             "algorithm's runs (--set mbpo:rollout_start_states=100000)")
     tasks.add_argument("--threshold", action="append", default=[], metavar="TASK=VALUE",
                        help="success threshold of a task (overrides the built-in one)")
+    tasks.add_argument("--window", action="append", default=[], metavar="TASK=LO:HI",
+                       help="also compare the lines on each run's mean eval return over env "
+                            "steps LO..HI of TASK (--window Hopper-v5=10000:20000)")
     tasks.add_argument("--jobs", type=int, default=1,
                        help="training processes at a time (--backend ray without --address: "
                             "the CPUs of the local Ray)")
@@ -638,6 +689,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
 
     thresholds = _per_task(args.threshold, float, "--threshold")
+    windows = _per_task(args.window, _window, "--window")
     try:
         specs = plan(args.tasks.split(","), [a for a in args.algos.split(",") if a],
                      range(args.seeds), args.steps, args.out, args.set, args.eval_episodes,
@@ -646,7 +698,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             agent_config(spec)
         if not args.summary_only:
             run_study(specs, args.jobs, args.backend, args.address)
-        for path in report(specs, args.out, thresholds):
+        for path in report(specs, args.out, thresholds, windows):
             print(path)
         if args.archive:
             print(f"archived {len(archive(specs, args.out, args.archive))} files "

@@ -173,6 +173,35 @@ def test_mopac_is_compared_with_each_line_over_seeds_and_paired_by_seed(tmp_path
     assert "Welch" in line and "paired" not in line
 
 
+def test_lines_are_compared_on_the_mean_evaluation_over_a_window_of_steps(tmp_path):
+    """Evaluations at 250..1000 steps; the window 500..1000 averages the last three of each run
+    (a curve that has not reached the window's end has no value)."""
+    specs = study.plan(["valve"], ["mopac", "sac"], [0, 1], 1000, tmp_path)
+    for algo, curves in (("mopac", ([0, 3, 4, 5], [9, 5, 6, 7])), ("sac", ([0, 1, 2, 3],
+                                                                          [9, 2, 2, 2]))):
+        for seed, returns in enumerate(curves):
+            _fake_run(tmp_path / f"valve/{algo}/seed{seed}", returns, [1] * 4, 1.0)
+    rows = study.summarize(specs, windows={"valve": (500, 1000)})
+    mopac, sac = rows
+    assert mopac["window"] == "500-1000" and mopac["window_per_seed"] == "4.000 6.000"
+    assert mopac["window_return"] == 5.0 and sac["window_return"] == 2.0
+    assert mopac["window_ci95_high"] == pytest.approx(5.0 + 12.706, abs=1e-3)  # std sqrt 2
+    [line] = study._target_lines(rows)
+    # differences 4 - 2 = 2 and 6 - 2 = 4: paired mean 3, std sqrt 2, t(1) = 12.706
+    assert "evaluations over 500-1000 steps: 5.0 vs 2.0, difference 3.000" in line
+    assert f"paired by seed: [{3 - 12.706:.3f}, {3 + 12.706:.3f}]" in line.split("steps: ")[1]
+    _, md = study.write_summary(rows, tmp_path)
+    assert "| 500-1000: 5.0 [-7.706, 17.706] |" in md.read_text()
+    assert study.window_mean(np.array([250, 500]), np.array([1.0, 2.0]), (250, 500)) == 1.5
+    assert math.isnan(study.window_mean(np.array([250, 500]), np.array([1.0, 2.0]), (250, 750)))
+    assert study.summarize(specs)[0]["window"] == ""  # no window asked: no column
+    assert "eval return, mean over a window" not in study.write_summary(
+        study.summarize(specs), tmp_path)[1].read_text()
+    with pytest.raises(SystemExit, match="--window expects TASK=VALUE"):
+        study.main(["tasks", "--window", "valve=1000:500", "--summary-only",
+                    "--out", str(tmp_path)])
+
+
 def test_tasks_and_random_baseline():
     assert study.task_spec("knob").env == "OpenHandKnob-v0"
     assert study.task_spec("Hopper-v5", {"Hopper-v5": 3000}).threshold == 3000

@@ -15,8 +15,10 @@ hand() {
     --set mbpo:rollout_start_states=100000 "$@"
 }
 hopper() {
-  $STUDY --tasks Hopper-v5 --algos mopac,mbpo --arm mpr_off=mopac,mpr.enabled=False --seeds 2 \
-    --steps 20000 --threshold Hopper-v5=1000 "$@"
+  $STUDY --tasks Hopper-v5 --algos mopac,mbpo --arm mpr_off=mopac,mpr.enabled=False \
+    --arm mpr_t01=mopac,mpr.temperature=0.1 --arm mpr_k20=mopac,mpr.num_samples=20 \
+    --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 3 --steps 20000 --threshold Hopper-v5=1000 \
+    --window Hopper-v5=10000:20000 "$@"
 }
 hand --out /work/study4/runs --archive docs/benchmarks/study4
 [ -d /work/study4/hopper ] && hopper --out /work/study4/hopper --archive docs/benchmarks/study4/hopper
