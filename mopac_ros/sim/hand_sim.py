@@ -240,7 +240,7 @@ class HandSim:
         with `rng`), and the whole crane sequence draws it up into the start grasp (~12 s of sim
         time, ~30 ms of wall time). Contact makes every grasp a little different, so episodes
         from the same policy differ as they do on the hand (the scripted finger gait turns the
-        apple 4.6-6.5 rad from such starts). Raises RuntimeError if the crane fails."""
+        apple 3.6-6.1 rad from the starts of seeds 0-11). Raises RuntimeError if the crane fails."""
         self._open_hand()
         apple = self.model.joint("apple").qposadr[0]
         self.data.qpos[apple:apple + 2] += self.rng.uniform(-START_OFFSET, START_OFFSET, 2)
