@@ -460,14 +460,22 @@ def write_summary(rows: Sequence[dict[str, object]], out: str | Path) -> tuple[P
     return out / "summary.csv", out / "summary.md"
 
 
+MPR_OFF = "mpr_off"
+"""the line name of MoPAC with MPR off (`--arm mpr_off=mopac,mpr.enabled=False`), against which
+the summary says per task whether MPR helps"""
+
+
 def _target_lines(rows: Sequence[dict[str, object]]) -> list[str]:
-    """MoPAC's steps to threshold as a fraction of each other algorithm's, per task."""
+    """Per task: whether MPR helps (against the `MPR_OFF` line), then MoPAC's steps to
+    threshold as a fraction of each other algorithm's and the difference of final returns."""
     lines = []
     for task in dict.fromkeys(r["task"] for r in rows):
         by_algo = {r["algo"]: r for r in rows if r["task"] == task}
         mopac = by_algo.get("mopac")
         if mopac is None:
             continue
+        if MPR_OFF in by_algo:
+            lines.append(_mpr_verdict(task, mopac, by_algo[MPR_OFF]))
         for algo, r in by_algo.items():
             if algo == "mopac":
                 continue
@@ -486,6 +494,25 @@ def _target_lines(rows: Sequence[dict[str, object]]) -> list[str]:
                     _difference(mopac, r, "window")
             lines.append(line)
     return lines
+
+
+def _mpr_verdict(task: str, mopac: dict[str, object], off: dict[str, object]) -> str:
+    """One sentence: does MPR help on `task`, by how much, with its 95 % Welch interval over
+    seeds, on the final policies' returns (their last evaluation while unfinished)."""
+    which = "final30" if mopac["final30_per_seed"] and off["final30_per_seed"] else "final"
+    mine, theirs = (np.array(str(x[f"{which}_per_seed"]).split(), float) for x in (mopac, off))
+    diff, half = diff_ci95(mine, theirs)
+    if math.isnan(half):
+        verdict, interval = "not measurable (fewer than 2 seeds a line)", ""
+    else:
+        verdict = ("helps" if diff - half > 0 else "hurts" if diff + half < 0
+                   else "not measurable in these seeds")
+        interval = f" [{diff - half:+.3f}, {diff + half:+.3f}]"
+    source = (f"final policies over {FINAL_EPISODES} episodes" if which == "final30"
+              else "last evaluation")
+    return (f"- **{task}: MPR {verdict}**: {diff:+.3f}{interval} ({source}, MoPAC "
+            f"{mopac[f'{which}_return']} against MPR off {off[f'{which}_return']}, "
+            f"{len(mine)} and {len(theirs)} seeds, 95 % Welch interval)")
 
 
 def _difference(mopac: dict[str, object], other: dict[str, object], prefix: str) -> str:

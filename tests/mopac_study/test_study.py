@@ -173,6 +173,23 @@ def test_mopac_is_compared_with_each_line_over_seeds_and_paired_by_seed(tmp_path
     assert "Welch" in line and "paired" not in line
 
 
+@pytest.mark.parametrize(("off_finals", "verdict"), [
+    ((4.0, 4.1, 3.9), "MPR helps**: +2.000 ["),  # MoPAC 6.0, 6.1, 5.9
+    ((4.0, 5.0, 9.0), "MPR not measurable in these seeds**: +0.000 ["),
+    ((9.0, 9.1, 8.9), "MPR hurts**: -3.000 ["),
+])
+def test_the_summary_says_per_task_whether_mpr_helps(tmp_path, off_finals, verdict):
+    specs = study.plan(["valve"], ["mopac"], [0, 1, 2], 250, tmp_path,
+                       arms=[study.parse_arm("mpr_off=mopac,mpr.enabled=False")])
+    for line, finals in (("mopac", (6.0, 6.1, 5.9)), ("mpr_off", off_finals)):
+        for seed, final in enumerate(finals):
+            _fake_run(tmp_path / f"valve/{line}/seed{seed}", [final], [10], final)
+    first, *_ = study._target_lines(study.summarize(specs))
+    assert first.startswith(f"- **valve: {verdict}")
+    assert "final policies over 30 episodes, MoPAC 6.0 against MPR off" in first
+    assert "3 and 3 seeds, 95 % Welch interval" in first
+
+
 def test_lines_are_compared_on_the_mean_evaluation_over_a_window_of_steps(tmp_path):
     """Evaluations at 250..1000 steps; the window 500..1000 averages the last three of each run
     (a curve that has not reached the window's end has no value)."""
