@@ -498,21 +498,33 @@ def _target_lines(rows: Sequence[dict[str, object]]) -> list[str]:
 
 def _mpr_verdict(task: str, mopac: dict[str, object], off: dict[str, object]) -> str:
     """One sentence: does MPR help on `task`, by how much, with its 95 % Welch interval over
-    seeds, on the final policies' returns (their last evaluation while unfinished)."""
+    seeds, on the final policies' returns (their last evaluation while unfinished), and on the
+    mean evaluation over the task's window where one was asked for."""
     which = "final30" if mopac["final30_per_seed"] and off["final30_per_seed"] else "final"
-    mine, theirs = (np.array(str(x[f"{which}_per_seed"]).split(), float) for x in (mopac, off))
-    diff, half = diff_ci95(mine, theirs)
-    if math.isnan(half):
-        verdict, interval = "not measurable (fewer than 2 seeds a line)", ""
-    else:
-        verdict = ("helps" if diff - half > 0 else "hurts" if diff + half < 0
-                   else "not measurable in these seeds")
-        interval = f" [{diff - half:+.3f}, {diff + half:+.3f}]"
+    verdict, text = _verdict(mopac, off, which)
     source = (f"final policies over {FINAL_EPISODES} episodes" if which == "final30"
               else "last evaluation")
-    return (f"- **{task}: MPR {verdict}**: {diff:+.3f}{interval} ({source}, MoPAC "
-            f"{mopac[f'{which}_return']} against MPR off {off[f'{which}_return']}, "
-            f"{len(mine)} and {len(theirs)} seeds, 95 % Welch interval)")
+    sentence = f"- **{task}: MPR {verdict}**: {text} ({source}"
+    if not (mopac["window_per_seed"] and off["window_per_seed"]):
+        return sentence + ", 95 % Welch interval)"
+    verdict, text = _verdict(mopac, off, "window")
+    return (sentence + f"); over the evaluations at {off['window']} steps it {verdict}: {text} "
+            "(95 % Welch intervals)")
+
+
+def _verdict(mopac: dict[str, object], off: dict[str, object], prefix: str) -> tuple[str, str]:
+    """(verdict: 'helps', 'hurts' or 'has no measurable effect ...'; 'D [low, high], MoPAC A
+    against MPR off B, n and m seeds') on the rows' `{prefix}` per-seed values."""
+    mine, theirs = (np.array(str(x[f"{prefix}_per_seed"]).split(), float) for x in (mopac, off))
+    diff, half = diff_ci95(mine, theirs)
+    if math.isnan(half):
+        verdict, interval = "cannot be measured (fewer than 2 seeds a line)", ""
+    else:
+        verdict = ("helps" if diff - half > 0 else "hurts" if diff + half < 0
+                   else "has no measurable effect in these seeds")
+        interval = f" [{diff - half:+.3f}, {diff + half:+.3f}]"
+    return verdict, (f"{diff:+.3f}{interval}, MoPAC {mopac[f'{prefix}_return']} against MPR "
+                     f"off {off[f'{prefix}_return']}, {len(mine)} and {len(theirs)} seeds")
 
 
 def _difference(mopac: dict[str, object], other: dict[str, object], prefix: str) -> str:

@@ -175,7 +175,7 @@ def test_mopac_is_compared_with_each_line_over_seeds_and_paired_by_seed(tmp_path
 
 @pytest.mark.parametrize(("off_finals", "verdict"), [
     ((4.0, 4.1, 3.9), "MPR helps**: +2.000 ["),  # MoPAC 6.0, 6.1, 5.9
-    ((4.0, 5.0, 9.0), "MPR not measurable in these seeds**: +0.000 ["),
+    ((4.0, 5.0, 9.0), "MPR has no measurable effect in these seeds**: +0.000 ["),
     ((9.0, 9.1, 8.9), "MPR hurts**: -3.000 ["),
 ])
 def test_the_summary_says_per_task_whether_mpr_helps(tmp_path, off_finals, verdict):
@@ -186,8 +186,8 @@ def test_the_summary_says_per_task_whether_mpr_helps(tmp_path, off_finals, verdi
             _fake_run(tmp_path / f"valve/{line}/seed{seed}", [final], [10], final)
     first, *_ = study._target_lines(study.summarize(specs))
     assert first.startswith(f"- **valve: {verdict}")
-    assert "final policies over 30 episodes, MoPAC 6.0 against MPR off" in first
-    assert "3 and 3 seeds, 95 % Welch interval" in first
+    assert "MoPAC 6.0 against MPR off" in first
+    assert first.endswith("3 and 3 seeds (final policies over 30 episodes, 95 % Welch interval)")
 
 
 def test_lines_are_compared_on_the_mean_evaluation_over_a_window_of_steps(tmp_path):
@@ -209,6 +209,9 @@ def test_lines_are_compared_on_the_mean_evaluation_over_a_window_of_steps(tmp_pa
     assert f"paired by seed: [{3 - 12.706:.3f}, {3 + 12.706:.3f}]" in line.split("steps: ")[1]
     _, md = study.write_summary(rows, tmp_path)
     assert "| 500-1000: 5.0 [-7.706, 17.706] |" in md.read_text()
+    sac["algo"] = "mpr_off"  # the same rows as MoPAC against MPR off: said on both measures
+    assert "; over the evaluations at 500-1000 steps it has no measurable effect in these " \
+        "seeds: +3.000 [" in study._target_lines(rows)[0]
     assert study.window_mean(np.array([250, 500]), np.array([1.0, 2.0]), (250, 500)) == 1.5
     assert math.isnan(study.window_mean(np.array([250, 500]), np.array([1.0, 2.0]), (250, 750)))
     assert study.summarize(specs)[0]["window"] == ""  # no window asked: no column
