@@ -474,6 +474,12 @@ def _target_lines(rows: Sequence[dict[str, object]]) -> list[str]:
         mopac = by_algo.get("mopac")
         if mopac is None:
             continue
+        for algo, r in by_algo.items():
+            if algo != "mopac" and r["env_steps"] != mopac["env_steps"]:
+                lines.append(f"- {task}: MoPAC ({mopac['env_steps']} steps) and {algo} "
+                             f"({r['env_steps']} steps) are not compared until both have run "
+                             "as far")
+        by_algo = {a: r for a, r in by_algo.items() if r["env_steps"] == mopac["env_steps"]}
         if MPR_OFF in by_algo:
             lines.append(_mpr_verdict(task, mopac, by_algo[MPR_OFF]))
         for algo, r in by_algo.items():

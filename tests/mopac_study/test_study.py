@@ -184,8 +184,13 @@ def test_the_summary_says_per_task_whether_mpr_helps(tmp_path, off_finals, verdi
     for line, finals in (("mopac", (6.0, 6.1, 5.9)), ("mpr_off", off_finals)):
         for seed, final in enumerate(finals):
             _fake_run(tmp_path / f"valve/{line}/seed{seed}", [final], [10], final)
-    first, *_ = study._target_lines(study.summarize(specs))
+    rows = study.summarize(specs)
+    first, *_ = study._target_lines(rows)
     assert first.startswith(f"- **valve: {verdict}")
+    rows[1]["env_steps"] = 125  # a line still running is not compared with a finished one
+    assert study._target_lines(rows) == [
+        "- valve: MoPAC (250 steps) and mpr_off (125 steps) are not compared until both have "
+        "run as far"]
     assert "MoPAC 6.0 against MPR off" in first
     assert first.endswith("3 and 3 seeds (final policies over 30 episodes, 95 % Welch interval)")
 
