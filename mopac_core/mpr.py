@@ -13,6 +13,9 @@ For each start state s_0 (one random elite member f per start state):
 and a_MPR is replayed from s_0 through f; those transitions (up to a termination) go to D_model.
 `alive` is 0 after a sample's model state terminated: no reward and no value terminal after it.
 The weighted mean of in-bound actions is in bounds, so the stored actions are the env's actions.
+With `release_replay` the sequence is the authors' release's instead (dnandha/mopac,
+`_rollout_model`): sample 0's noisy actions plus the weighted noise, a_t = clip(u_t^0 +
+sum_i w^i n_t^i, +-RELEASE_CLIP), the samples too clipped at +-RELEASE_CLIP.
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ from mopac_core.networks import TanhGaussianPolicy
 
 ValueFn = Callable[[torch.Tensor], torch.Tensor]
 ActFn = Callable[[int, torch.Tensor], torch.Tensor]
+RELEASE_CLIP = 1.4
+"""the action bound of the release's samples and stored sequences (`uclip`), outside the env's
+[-1, 1]"""
 
 
 @dataclass
@@ -50,6 +56,11 @@ class MPRConfig:
     policy's deterministic action mu(s_t) plus the weighted mean of the samples' deviations
     u_t^i - mu(s_t^i) from their own deterministic actions (MPPI around the policy), so the
     weighted actions are applied relative to the states they were taken at"""
+    release_replay: bool = False
+    """store the release's sequence: sample 0's noisy actions plus the weighted mean of the
+    samples' noise, actions clipped at +-RELEASE_CLIP (samples too), so D_model holds actions
+    noisier than the policy's and outside the env's bounds; Alg. 2 as read here is the weighted
+    mean of the executed actions"""
     mean_model: bool = False
     """evaluate the samples and replay a_MPR with each member's mean prediction, so the weights
     rank actions rather than the model's sampling noise, which the replay would not draw again"""
@@ -111,14 +122,22 @@ def optimised_sequence(model_env: ModelEnv, policy: TanhGaussianPolicy, value: V
     a_MPR, or with `feedback` the weighted deviations around the policy at obs), the sample
     returns [n, K] and the weights [n, K]. The replay may be run in the model or, for a check,
     in the real environment from the same start states."""
+    if cfg.feedback and cfg.release_replay:
+        raise ValueError("mpr.feedback and mpr.release_replay are two different replays: "
+                         "choose one")
     n, k, act_dim = len(s0), cfg.num_samples, policy.act_dim
+    bound = RELEASE_CLIP if cfg.release_replay else 1.0
     deviations: list[torch.Tensor] = []  # with feedback: u_t - mu(s_t) per sample, per step
+    noises: list[torch.Tensor] = []  # with release_replay: n_t per sample, per step
 
     def noisy_policy(t: int, obs: torch.Tensor) -> torch.Tensor:
         act, _ = policy(obs)
-        executed = (act + cfg.noise_std * torch.randn_like(act)).clamp(-1.0, 1.0)
+        noise = cfg.noise_std * torch.randn_like(act)
+        executed = (act + noise).clamp(-bound, bound)
         if cfg.feedback:
             deviations.append(executed - policy(obs, True)[0])
+        if cfg.release_replay:
+            noises.append(noise)
         return executed
 
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
@@ -132,6 +151,13 @@ def optimised_sequence(model_env: ModelEnv, policy: TanhGaussianPolicy, value: V
 
         def replay(t: int, obs: torch.Tensor) -> torch.Tensor:
             return (policy(obs, True)[0] + shift[t]).clamp(-1.0, 1.0)
+    elif cfg.release_replay:
+        first = executed.view(horizon, n, k, act_dim)[:, :, 0]
+        sequence = (first + torch.einsum("nk,tnka->tna", w, torch.stack(noises).view(
+            horizon, n, k, act_dim).float())).clamp(-RELEASE_CLIP, RELEASE_CLIP)
+
+        def replay(t: int, obs: torch.Tensor) -> torch.Tensor:
+            return sequence[t]
     else:
         a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
 

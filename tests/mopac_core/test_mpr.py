@@ -80,6 +80,35 @@ def test_the_optimised_sequence_replayed_is_what_mpr_stores(feedback):
     assert stats["mpr/sample_return"] == pytest.approx(sample_ret.mean().item(), abs=1e-6)
 
 
+def test_release_replay_stores_sample_zero_plus_the_weighted_noise_within_its_wider_clip():
+    """The release's sequence (dnandha/mopac's `_rollout_model`): the first sample's noisy
+    actions plus the weighted mean of every sample's noise, clipped at +-1.4 like the samples.
+    With a zero policy, lambda -> 0 (all weight on the best sample) and the noise redrawn from
+    the same seed, it is clip(clip(n^0) + n^best), exactly, and it leaves the env's bounds."""
+    model = PointMass(goal=1.0)
+    env = ModelEnv(model, model.terminated)
+    n, k, horizon = 16, 8, 3
+    cfg = MPRConfig(num_samples=k, noise_std=1.0, temperature=1e-8, release_replay=True)
+    start = torch.zeros(n, 2)
+    torch.manual_seed(3)
+    members = model.random_elites(n)
+    replay, sample_ret, _ = optimised_sequence(env, ZeroPolicy(), _zero_value, start, members,
+                                               horizon, 0.9, cfg)
+    torch.manual_seed(3)
+    noise = torch.stack([torch.randn(n * k, 1) for _ in range(horizon)]).view(horizon, n, k)
+    best = sample_ret.argmax(-1)
+    expected = (noise[:, :, 0].clamp(-1.4, 1.4) + noise[:, torch.arange(n), best]).clamp(-1.4, 1.4)
+    got = torch.stack([replay(t, start)[:, 0] for t in range(horizon)])
+    torch.testing.assert_close(got, expected)
+    assert got.abs().max() > 1.0  # outside the env's [-1, 1], as the release stores them
+    rollout, _ = model_predictive_rollouts(env, ZeroPolicy(), _zero_value, start, horizon, 0.9,
+                                           cfg)
+    assert rollout.act.abs().max() <= 1.4
+    with pytest.raises(ValueError, match="two different replays"):
+        optimised_sequence(env, ZeroPolicy(), _zero_value, start, members, horizon, 0.9,
+                           MPRConfig(release_replay=True, feedback=True))
+
+
 def test_lambda_to_zero_reproduces_the_best_sample_return():
     model = PointMass(goal=1.0)
     env = ModelEnv(model, model.terminated)
