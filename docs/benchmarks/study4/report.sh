@@ -16,7 +16,7 @@ hand() {
 }
 hopper() {
   $STUDY --tasks Hopper-v5 --algos mopac,mbpo --arm mpr_off=mopac,mpr.enabled=False \
-    --arm mpr_t01=mopac,mpr.temperature=0.1 --arm mpr_k20=mopac,mpr.num_samples=20 \
+    --arm mpr_release=mopac,mpr.release_replay=True --arm mpr_t01=mopac,mpr.temperature=0.1 --arm mpr_k20=mopac,mpr.num_samples=20 \
     --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 3 --steps 20000 --threshold Hopper-v5=1000 \
     --window Hopper-v5=10000:20000 "$@"
 }

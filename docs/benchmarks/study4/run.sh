@@ -28,10 +28,13 @@
 # bit-identically to 35499ac's (750 steps of mopac and mbpo on each: every progress.csv value
 # but wall time and every checkpoint tensor equal). The gaiting runs of 35499ac are superseded
 # (/work/study4/superseded/gaiting_single_start) and gaiting starts again from seed 0.
+# From the next start on: frozen cd29301, which adds `mpr.release_replay` (the Hopper arm
+# mpr_release) and trains bit-identically to 5bda6ba at every other setting (the same 750-step
+# check; a 5bda6ba run resumed on cd29301 continues), so runs in progress continue on it.
 set -u
 # nice applies within a session's autogroup only: lower the whole study's group too
 echo 19 > /proc/self/autogroup 2>/dev/null || true
-cd /work/frozen/${COMMIT:-5bda6ba}
+cd /work/frozen/${COMMIT:-cd29301}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST MUJOCO_GL=egl OMP_NUM_THREADS=1
 PY="nice -n 19 /work/main/.venv/bin/python -m mopac_study tasks"
 OUT=/work/study4/runs
@@ -45,10 +48,12 @@ lane_a() {
   stage $HOPPER --algos "" $OFF --seeds 2
   stage --tasks gaiting --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 10000 $ONE
   # Hopper's second ablation: a third seed of MoPAC and MPR-off, then one MPR setting changed at
-  # a time from MoPAC's preset (temperature, K, sigma), seed 0 each, then MBPO's seed 1
+  # a time from MoPAC's preset (the release's stored sequence, temperature, K, sigma), seed 0
+  # each, then MBPO's seed 1
   stage $HOPPER --algos mopac $OFF --seeds 3
-  stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 \
-    --arm mpr_k20=mopac,mpr.num_samples=20 --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
+  stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True \
+    --arm mpr_t01=mopac,mpr.temperature=0.1 --arm mpr_k20=mopac,mpr.num_samples=20 \
+    --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
   stage $HOPPER --algos mbpo --seeds 2
 }
 lane_b() {

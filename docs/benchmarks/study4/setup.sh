@@ -4,7 +4,7 @@
 # done, so only what is missing is trained), then the queue and the load log, in the background.
 # Run from the main checkout after `make install`: docs/benchmarks/study4/setup.sh
 set -eu
-COMMIT=5bda6ba
+COMMIT=cd29301
 cd /work/main
 [ -d /work/frozen/$COMMIT ] || git worktree add --detach /work/frozen/$COMMIT $COMMIT
 mkdir -p /work/study4/runs
