@@ -45,7 +45,8 @@ stage() { echo "== $(date -u +%FT%TZ) $*"; $PY "$@" || echo "!! stage failed: $*
 ONE="$SETS --out $OUT --jobs 1"  # the hand runs, one at a time per lane
 lane_a() {
   stage $HOPPER --algos mopac --seeds 2
-  stage $HOPPER --algos "" $OFF --seeds 2
+  # MPR-off's third Hopper seed first: at a session's start it fits in one (~2.4 h)
+  stage $HOPPER --algos "" $OFF --seeds 3
   stage --tasks gaiting --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 10000 $ONE
   # Hopper's second ablation: a third seed of MoPAC and MPR-off, then one MPR setting changed at
   # a time from MoPAC's preset (the release's stored sequence, temperature, K, sigma), seed 0
