@@ -43,11 +43,21 @@ OFF="--arm mpr_off=mopac,mpr.enabled=False"
 HOPPER="--tasks Hopper-v5 --steps 20000 --eval-episodes 10 --out /work/study4/hopper --jobs 1"
 stage() { echo "== $(date -u +%FT%TZ) $*"; $PY "$@" || echo "!! stage failed: $*"; }
 ONE="$SETS --out $OUT --jobs 1"  # the hand runs, one at a time per lane
+# From 2026-12-24 05:30 UTC (a new machine again; mbpo_r08's and MoPAC's gaiting seeds in progress
+# were lost with the old one): both lanes train gaiting first, the arms the issue requires (every
+# arm, 3 seeds, 10,000 steps; ~50 min a run), and the Hopper runs (2-3.1 h, lost when a session
+# ends inside one) come after. Done and left out of the lanes: valve MoPAC / MPR-off 5 seeds, valve
+# baselines 3 seeds, knob MoPAC / MPR-off 3 seeds, valve bf16 seed 0, Hopper MoPAC, MPR-off and
+# MBPO seed 0-1 / 0-1 / 0.
 lane_a() {
-  stage $HOPPER --algos mopac --seeds 2
-  # MPR-off's third Hopper seed first: at a session's start it fits in one (~2.4 h)
-  stage $HOPPER --algos "" $OFF --seeds 3
   stage --tasks gaiting --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 10000 $ONE
+  stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
+  stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $ONE
+  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
+  stage --tasks valve --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
+}
+lane_b() {
+  stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $ONE
   # Hopper's second ablation: a third seed of MoPAC and MPR-off, then one MPR setting changed at
   # a time from MoPAC's preset (the release's stored sequence, temperature, K, sigma), seed 0
   # each, then MBPO's seed 1
@@ -56,16 +66,6 @@ lane_a() {
     --arm mpr_t01=mopac,mpr.temperature=0.1 --arm mpr_k20=mopac,mpr.num_samples=20 \
     --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
   stage $HOPPER --algos mbpo --seeds 2
-}
-lane_b() {
-  stage $HOPPER --algos "" $OFF --seeds 1
-  stage --tasks knob --algos mopac $OFF --seeds 3 --steps 5000 $ONE
-  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 1 --steps 5000 $ONE
-  stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $ONE
-  stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
-  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
-  stage --tasks valve --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
-  stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $ONE
 }
 # LANES="b" ./run.sh restarts one lane alone (after its stages changed), the other running on
 for lane in ${LANES:-a b}; do "lane_$lane" & done
