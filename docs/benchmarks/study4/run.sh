@@ -49,15 +49,21 @@ ONE="$SETS --out $OUT --jobs 1"  # the hand runs, one at a time per lane
 # ends inside one) come after. Done and left out of the lanes: valve MoPAC / MPR-off 5 seeds, valve
 # baselines 3 seeds, knob MoPAC / MPR-off 3 seeds, valve bf16 seed 0, Hopper MoPAC, MPR-off and
 # MBPO seed 0-1 / 0-1 / 0.
+# Seven gaiting baselines against four MoPAC / MPR-off runs: lane A trains mbpo_r08's seed 0, then
+# MBPO and SAC; lane B its seeds 1-2 after MoPAC and MPR-off.
+GAIT="--tasks gaiting --steps 10000 $ONE"
+R08="--algos= --arm mbpo_r08=mbpo,real_ratio=0.8"
 lane_a() {
-  stage --tasks gaiting --algos mbpo,sac --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 3 --steps 10000 $ONE
+  stage $GAIT $R08 --seeds 1
+  stage $GAIT --algos mbpo,sac --seeds 3
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
   stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $ONE
   stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
   stage --tasks valve --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
 }
 lane_b() {
-  stage --tasks gaiting --algos mopac $OFF --seeds 3 --steps 10000 $ONE
+  stage $GAIT --algos mopac $OFF --seeds 3
+  stage $GAIT $R08 --seeds 3
   # Hopper's second ablation: a third seed of MoPAC and MPR-off, then one MPR setting changed at
   # a time from MoPAC's preset (the release's stored sequence, temperature, K, sigma), seed 0
   # each, then MBPO's seed 1
