@@ -50,15 +50,18 @@ ONE="$SETS --out $OUT --jobs 1"  # the hand runs, one at a time per lane
 # baselines 3 seeds, knob MoPAC / MPR-off 3 seeds, valve bf16 seed 0, Hopper MoPAC, MPR-off and
 # MBPO seed 0-1 / 0-1 / 0.
 # Seven gaiting baselines against four MoPAC / MPR-off runs: lane A trains mbpo_r08's seed 0, then
-# MBPO and SAC; lane B its seeds 1-2 after MoPAC and MPR-off.
+# MBPO and SAC; lane B its seeds 1-2 after MoPAC and MPR-off. From 2026-12-24 06:20 UTC lane A
+# runs the bf16 arm's seeds 1-2 (the issue's 3 seeds) right after gaiting, before the knob's and
+# the valve baselines' seeds 3-4 (beyond the issue's 3); the machine of 05:51 (AMD EPYC family 26
+# model 2, AVX512-BF16) runs bfloat16 natively, a paper-sized MPR 11.4 s against 29.0 s in float32.
 GAIT="--tasks gaiting --steps 10000 $ONE"
 R08="--algos= --arm mbpo_r08=mbpo,real_ratio=0.8"
 lane_a() {
   stage $GAIT $R08 --seeds 1
   stage $GAIT --algos mbpo,sac --seeds 3
+  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
   stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $ONE
-  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
   stage --tasks valve --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
 }
 lane_b() {
