@@ -50,7 +50,7 @@ ONE="$SETS --out $OUT --jobs 1"  # the hand runs, one at a time per lane
 # baselines 3 seeds, knob MoPAC / MPR-off 3 seeds, valve bf16 seed 0, Hopper MoPAC, MPR-off and
 # MBPO seed 0-1 / 0-1 / 0.
 # Seven gaiting baselines against four MoPAC / MPR-off runs: lane A trains mbpo_r08's seed 0, then
-# MBPO and SAC; lane B its seeds 1-2 after MoPAC and MPR-off. From 2026-12-24 06:20 UTC lane A
+# MBPO and SAC; lane B its seeds 1-2 after MoPAC and MPR-off. From 2026-12-24 06:24 UTC lane A
 # runs the bf16 arm's seeds 1-2 (the issue's 3 seeds) right after gaiting, before the knob's and
 # the valve baselines' seeds 3-4 (beyond the issue's 3); the machine of 05:51 (AMD EPYC family 26
 # model 2, AVX512-BF16) runs bfloat16 natively, a paper-sized MPR 11.4 s against 29.0 s in float32.
