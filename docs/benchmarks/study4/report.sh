@@ -22,8 +22,9 @@ hopper() {
 }
 hand --out /work/study4/runs --archive docs/benchmarks/study4
 [ -d /work/study4/hopper ] && hopper --out /work/study4/hopper --archive docs/benchmarks/study4/hopper
-# the load beside the runs, one file per session's machine (every 5 minutes, by load.sh)
-cp /work/study4/load.log "docs/benchmarks/study4/load_$(head -c 10 /work/study4/load.log).log"
+# the load beside the runs, one file per session's machine (every 5 minutes, by load.sh), named
+# by its first line's time (several machines came on one day; load_DAY.log: the first of a day)
+cp /work/study4/load.log "docs/benchmarks/study4/load_$(head -c 16 /work/study4/load.log | tr -d :).log"
 hand --out docs/benchmarks/study4
 [ -d docs/benchmarks/study4/hopper ] && hopper --out docs/benchmarks/study4/hopper
 exit 0
