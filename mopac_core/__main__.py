@@ -46,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     from mopac_core.checkpoint import CheckpointError
+    from mopac_core.run_folder import RunFolderBusy
     from mopac_core.trainer import TrainConfig, Trainer
 
     for assignment in args.set:  # an unknown setting fails here, before anything is loaded
@@ -65,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             trainer = Trainer.resume(args.resume, args.steps, settings=given,
                                      overrides=args.set,
                                      keep_settings=args.keep_checkpoint_settings)
-        except CheckpointError as err:
+        except (CheckpointError, RunFolderBusy) as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
     else:
@@ -79,7 +80,11 @@ def main(argv: list[str] | None = None) -> int:
           f"-> {trainer.out}", flush=True)
     if hasattr(trainer.agent, "precision"):
         print(trainer.agent.precision, flush=True)
-    trainer.run()
+    try:
+        trainer.run()
+    except RunFolderBusy as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -1,10 +1,14 @@
 """A run folder: config.json, progress.csv and checkpoint.pt of one training run, and its wall
 clock over resumed segments. The Gymnasium `Trainer` and the ROS learner's `Learner` each keep
-their run in one; what a checkpoint holds besides is the `Parts` they declare."""
+their run in one; what a checkpoint holds besides is the `Parts` they declare. One process trains
+in a folder at a time: it holds the folder's lock (`.lock`, an flock the kernel drops when the
+process ends, however it ends), and a second is refused before it writes anything."""
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -14,13 +18,55 @@ from mopac_core import checkpoint
 from mopac_core.checkpoint import CheckpointError, Fields, Parts
 from mopac_core.logger import CSVLogger
 
+LOCK_FILE = ".lock"
+_HELD: dict[Path, tuple[int, int]] = {}  # run folder -> (pid, descriptor holding its lock)
+
+
+class RunFolderBusy(RuntimeError):
+    """Another process trains in the run folder."""
+
+
+def lock(path: str | Path, wait: float = 0.0) -> None:
+    """Take the run folder `path`'s lock for this process (at once if it holds it already),
+    retrying for up to `wait` seconds; RunFolderBusy naming the holder's pid if it stays taken.
+    Kept until `release` or the process's end."""
+    path = Path(path).resolve()
+    held = _HELD.get(path)
+    if held is not None and held[0] == os.getpid():
+        return
+    fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            break
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+                os.close(fd)
+                raise RunFolderBusy(
+                    f"{path}: another process (pid {holder}) is training in this run folder; "
+                    "wait for it to end, stop it, or choose another folder") from None
+            time.sleep(0.1)
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, str(os.getpid()).encode(), 0)
+    _HELD[path] = (os.getpid(), fd)
+
+
+def release(path: str | Path) -> None:
+    """Give this process's lock of the run folder `path` back, if it holds it."""
+    held = _HELD.pop(Path(path).resolve(), None)
+    if held is not None and held[0] == os.getpid():
+        os.close(held[1])
+
 
 class RunFolder:
     """config.json, progress.csv (`log`) and checkpoint.pt (`save`, `load` + `restore`) in `path`.
 
     `kind` names the loop whose checkpoints these are (another kind's is refused); `config()`
     (JSON values) goes to config.json and into every checkpoint, from which a resume rebuilds the
-    loop; `parts` are the rest of the checkpoint. Nothing is written before `start`."""
+    loop; `parts` are the rest of the checkpoint. Nothing is written before `start`, which takes
+    the folder's lock (`lock`); `release` gives it back."""
 
     def __init__(self, path: str | Path, kind: str, config: Callable[[], dict[str, Any]],
                  parts: Parts):
@@ -32,6 +78,7 @@ class RunFolder:
         self.wall = 0.0
         self.logger: CSVLogger | None = None
         self._keep_rows: int | None = None
+        self._read: tuple[int, ...] | None = None  # the restored checkpoint file's identity
 
     @property
     def wall(self) -> float:
@@ -43,11 +90,24 @@ class RunFolder:
         self._wall_offset, self._started = seconds, time.monotonic()
 
     def start(self) -> None:
-        """Write config.json and open progress.csv: a new log, or a restored run's first `rows`
-        rows (those logged before its checkpoint). Once; later calls do nothing."""
+        """Take the folder's lock (RunFolderBusy if another process holds it), then, once, write
+        config.json and open progress.csv: a new log, or a restored run's first `rows` rows
+        (those logged before its checkpoint)."""
+        lock(self.path)
+        if self._read is not None:  # restored from this folder: is its checkpoint still that?
+            read, self._read = self._read, None
+            if _identity(self.path / checkpoint.FILENAME) != read:
+                self.release()
+                raise RunFolderBusy(
+                    f"{self.path}: its checkpoint changed after it was read (another process "
+                    "trained in this run folder meanwhile); resume it again")
         if self.logger is None:
             (self.path / "config.json").write_text(json.dumps(self.config(), indent=2))
             self.logger = CSVLogger(self.path / "progress.csv", self._keep_rows)
+
+    def release(self) -> None:
+        """Give the folder's lock back (another process may then train in it)."""
+        release(self.path)
 
     def log(self, row: Mapping[str, float]) -> dict[str, float]:
         """Append `row` (with `env_steps`) and its `time/wall` and `time/sps` to progress.csv;
@@ -82,6 +142,7 @@ class RunFolder:
             raise CheckpointError(f"{source}: {err}") from None
         same = Path(source).resolve() == self.path.resolve()
         self._keep_rows = self.rows if same else None
+        self._read = _identity(self.path / checkpoint.FILENAME) if same else None
 
 
 def differences(saved: Mapping[str, Any], requested: Mapping[str, Any]) -> list[str]:
@@ -109,6 +170,12 @@ def require_same(path: str | Path, saved: Mapping[str, Any], requested: Mapping[
             f"{'; '.join(found)}. Resume without changing them, pass {keep_option} to continue "
             "with the checkpoint's settings, or start a new run in another folder")
     return found
+
+
+def _identity(path: Path) -> tuple[int, ...]:
+    """Which file `path` is: a checkpoint saved again (a new file renamed over it) differs."""
+    st = path.stat()
+    return st.st_ino, st.st_size, st.st_mtime_ns
 
 
 def _plain(value: Any) -> Any:

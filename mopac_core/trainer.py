@@ -71,15 +71,19 @@ class Trainer:
 
     # -- loop -------------------------------------------------------------------------------
     def run(self) -> dict[str, float]:
-        """Train until cfg.steps env steps; return the last logged row."""
+        """Train until cfg.steps env steps; return the last logged row. The run folder is
+        locked meanwhile: RunFolderBusy if another process trains in it."""
         self.folder.start()
         row: dict[str, float] = {}
-        while self.agent.env_steps < self.cfg.steps:
-            self._env_step()
-            self.metrics.update(self.agent.train())
-            steps = self.agent.env_steps
-            if steps % self.agent_cfg.epoch_length == 0 or steps == self.cfg.steps:
-                row = self._end_epoch()
+        try:
+            while self.agent.env_steps < self.cfg.steps:
+                self._env_step()
+                self.metrics.update(self.agent.train())
+                steps = self.agent.env_steps
+                if steps % self.agent_cfg.epoch_length == 0 or steps == self.cfg.steps:
+                    row = self._end_epoch()
+        finally:
+            self.folder.release()
         return row
 
     def _env_step(self) -> None:
@@ -148,7 +152,8 @@ class Trainer:
         settings) are what the caller asked for: `threads` and `device` are taken, any other
         that differs from the checkpoint's raises CheckpointError naming it, unless
         `keep_settings` (the checkpoint's are used). CheckpointError too for a file that is not
-        a trainer checkpoint. Nothing in `run_dir` is written before `run`."""
+        a trainer checkpoint. Nothing in `run_dir` is written before `run` (which refuses if
+        another process trains there, or trained there since the checkpoint was read)."""
         bundle = RunFolder.load(run_dir, cls.KIND)
         saved = bundle["config"]
         cfg, agent_cfg = TrainConfig(**saved["train"]), from_dict(saved["agent"])

@@ -192,11 +192,12 @@ class Learner:
         return bool(self.cfg.epochs) and self.evaluations >= self.cfg.epochs
 
     def finish(self) -> None:
-        """Log a pending evaluation (unless `epochs` are done) and checkpoint (call when the run
-        ends)."""
+        """Log a pending evaluation (unless `epochs` are done), checkpoint and give the run
+        folder's lock back (call when the run ends)."""
         if self.eval_returns and not self.done:
             self._log_evaluation()
         self.save()
+        self.folder.release()
 
     def _log_evaluation(self) -> None:
         """One CSV row and progress line per block of consecutive evaluation episodes."""

@@ -22,12 +22,18 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mopac_core.agents import Actor
+from mopac_core.run_folder import RunFolderBusy, lock
 from mopac_ros.learner.learning import Learner, LearnerConfig
+
+LOCK_WAIT = 60.0
+"""s a new training process waits for the run folder's lock: a killed learner's training
+process saves its last checkpoint before it exits"""
 
 
 def act_or_explore(actor: Actor, obs: np.ndarray, warming_up: bool, deterministic: bool,
@@ -53,6 +59,10 @@ def _status(learner: Learner) -> dict[str, Any]:
 
 
 def _open_learner(cfg: LearnerConfig, init_from: str) -> tuple[Learner, str]:
+    # the run folder's lock before its checkpoint is read: the training process of a learner
+    # that was just killed may still be writing its last one
+    Path(cfg.run_dir).mkdir(parents=True, exist_ok=True)
+    lock(cfg.run_dir, wait=LOCK_WAIT)
     if Learner.has_checkpoint(cfg.run_dir):
         learner = Learner.resume(cfg.run_dir, requested=cfg)
         return learner, (f"resumed from {cfg.run_dir}: {learner.agent.env_steps} env steps, "
@@ -79,7 +89,8 @@ def _serve(conn, cfg_fields: dict[str, Any], init_from: str, niceness: int, plot
         os.nice(niceness)
     try:
         learner, text = _open_learner(LearnerConfig(**cfg_fields), init_from)
-    except ValueError as err:  # a bad or mismatched checkpoint, an unknown algo: say why
+    except (ValueError, RunFolderBusy) as err:  # a bad or mismatched checkpoint, an unknown
+        # algo, another process training in the run folder: say why
         conn.send(("error", str(err)))
         return
     agent = learner.agent

@@ -13,7 +13,7 @@ OVERRIDES = ["random_steps=50", "epoch_length=50"]
 
 def _saved_learner(run) -> None:
     Learner(LearnerConfig(algo="sac", task=TASK, run_dir=str(run), overrides=OVERRIDES),
-            quiet=True).save()
+            quiet=True).finish()  # saved, the run folder let go
 
 
 def _exit(node: NodeProcess) -> tuple[int, str]:

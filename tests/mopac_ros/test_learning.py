@@ -4,6 +4,7 @@ transitions while its child trains, its start-up errors."""
 
 import csv
 import dataclasses
+import threading
 import time
 
 import numpy as np
@@ -14,7 +15,8 @@ from mopac_core.envs import make_env
 from mopac_core.plot import load_curve, plot_runs
 from mopac_core.trainer import Trainer
 from mopac_ros.learner.learning import Learner, LearnerConfig
-from mopac_ros.learner.training_process import TrainingProcess
+from mopac_ros.learner.training_process import TrainingProcess, _open_learner
+from tests.mopac_core.test_run_folder import holder, stop
 
 TASK = "InvertedPendulum-v5"
 
@@ -223,10 +225,29 @@ def test_a_checkpoint_of_the_other_loop_is_refused(tmp_path):
 def test_the_training_process_reports_a_bad_checkpoint_in_one_message(tmp_path):
     learner = _learner(tmp_path)
     _feed(learner, 10)
-    path = learner.save()
+    learner.finish()  # saved, and the run folder let go for the training process
+    path = tmp_path / "run" / "checkpoint.pt"
     path.write_bytes(path.read_bytes()[:100])
     logged: list[str] = []
     with pytest.raises(ValueError) as failed:
         TrainingProcess(_config(tmp_path), niceness=0, plot=False, log=logged.append)
     assert str(failed.value).startswith(f"{path}: truncated or corrupt checkpoint")
     assert not logged
+
+
+def test_a_new_training_process_waits_for_the_lock_of_one_still_saving_its_run(tmp_path):
+    """The training process of a learner node that was just killed may still be writing its
+    last checkpoint: the next one reads the run folder only once that process has let it go."""
+    _learner(tmp_path).finish()
+    other = holder(tmp_path / "run")  # (as the old training process would, saving)
+    opened: list = []
+    opening = threading.Thread(target=lambda: opened.append(_open_learner(_config(tmp_path),
+                                                                          "")))
+    try:
+        opening.start()
+        opening.join(timeout=2.0)
+        assert opening.is_alive() and not opened  # waiting, the checkpoint not read
+    finally:
+        stop(other)
+    opening.join(timeout=60)
+    assert opened and opened[0][1].startswith(f"resumed from {tmp_path / 'run'}")
