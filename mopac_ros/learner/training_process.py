@@ -97,7 +97,7 @@ def _serve(conn, cfg_fields: dict[str, Any], init_from: str, niceness: int, plot
     conn.send(("ready", {"log": text, "obs_dim": learner.cfg.obs_dim,
                          "act_dim": learner.cfg.act_dim, "agent_config": learner.agent_cfg,
                          "actor": agent.actor_state(), "status": _status(learner)}))
-    evaluations, saves, stopping = learner.evaluations, 0, False
+    evaluations, saves, stopping, told_to_stop = learner.evaluations, 0, False, False
     last_data = time.monotonic()
     while not stopping:
         idle_in = train_when_idle - (time.monotonic() - last_data)
@@ -111,7 +111,7 @@ def _serve(conn, cfg_fields: dict[str, Any], init_from: str, niceness: int, plot
                     elif kind == "save":
                         saves += 1
                     elif kind == "stop":
-                        stopping = True
+                        stopping = told_to_stop = True
         except (EOFError, OSError):  # the acting process is gone
             learner.finish()
             return
@@ -131,6 +131,17 @@ def _serve(conn, cfg_fields: dict[str, Any], init_from: str, niceness: int, plot
         conn.send(("saved", {"saves": saves, "status": _status(learner)}))
         saves = 0
         stopping = stopping or learner.done
+    # `epochs` done, the checkpoint written: read what the caller still sends until it says stop
+    # (or is gone), answering saves. A child that exits with messages unread resets the pipe
+    # (ECONNRESET), and the caller loses the last "saved", and with it that the run was done.
+    while not told_to_stop:
+        try:
+            kind, _ = conn.recv()
+        except (EOFError, OSError):
+            return
+        if kind == "save":
+            conn.send(("saved", {"saves": 1, "status": _status(learner)}))
+        told_to_stop = kind == "stop"
 
 
 class TrainingProcess:
@@ -212,9 +223,9 @@ class TrainingProcess:
     def observe(self, segments: Mapping[str, np.ndarray]) -> None:
         """Queue one transition for the child (it validates, counts rejects in `status`). Once
         the child has stopped (at shutdown, its checkpoint written) a transition still arriving
-        is not trained on: counted in `late_transitions`, the first one logged (the recorder's
-        MCAP log still has them, for offline training)."""
-        if not self._stopping.is_set():
+        is not trained on, nor once it has done its `epochs`: counted in `late_transitions`,
+        the first one logged (the recorder's MCAP log still has them, for offline training)."""
+        if not (self._stopping.is_set() or self.status.get("done")):
             try:
                 self._send("transition", {k: np.asarray(v) for k, v in segments.items()})
                 return
