@@ -67,6 +67,10 @@ lane_a() {
 lane_b() {
   stage $GAIT --algos mopac $OFF --seeds 3
   stage $GAIT $R08 --seeds 3
+  # from 2026-12-24 08:30: MPR hurt gaiting at the paper's settings (-1.03 [-1.67, -0.39], 3 seeds):
+  # its second ablation, on runs a fifth of a Hopper run's cost: the mean model, lambda 0.1
+  stage $GAIT --algos "" --arm mpr_mean=mopac,mpr.mean_model=True \
+    --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 3
   # Hopper's second ablation: a third seed of MoPAC and MPR-off, then one MPR setting changed at
   # a time from MoPAC's preset (the release's stored sequence, temperature, K, sigma), seed 0
   # each, then MBPO's seed 1
