@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             trainer = Trainer.resume(args.resume, args.steps, settings=given,
                                      overrides=args.set,
                                      keep_settings=args.keep_checkpoint_settings)
-        except (CheckpointError, RunFolderBusy) as err:
+        except CheckpointError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
     else:

@@ -29,11 +29,12 @@ class RunFolderBusy(RuntimeError):
 def lock(path: str | Path, wait: float = 0.0) -> None:
     """Take the run folder `path`'s lock for this process (at once if it holds it already),
     retrying for up to `wait` seconds; RunFolderBusy naming the holder's pid if it stays taken.
-    Kept until `release` or the process's end."""
+    Kept until `release` or the process's end. Creates the folder if it is missing."""
     path = Path(path).resolve()
     held = _HELD.get(path)
     if held is not None and held[0] == os.getpid():
         return
+    path.mkdir(parents=True, exist_ok=True)
     fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
     deadline = time.monotonic() + wait
     while True:

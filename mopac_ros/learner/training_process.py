@@ -22,7 +22,6 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Mapping
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -61,7 +60,6 @@ def _status(learner: Learner) -> dict[str, Any]:
 def _open_learner(cfg: LearnerConfig, init_from: str) -> tuple[Learner, str]:
     # the run folder's lock before its checkpoint is read: the training process of a learner
     # that was just killed may still be writing its last one
-    Path(cfg.run_dir).mkdir(parents=True, exist_ok=True)
     lock(cfg.run_dir, wait=LOCK_WAIT)
     if Learner.has_checkpoint(cfg.run_dir):
         learner = Learner.resume(cfg.run_dir, requested=cfg)
