@@ -60,6 +60,10 @@ lane_a() {
   stage $GAIT $R08 --seeds 1
   stage $GAIT --algos mbpo,sac --seeds 3
   stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
+  # from 2026-12-24 09:04: gaiting's second ablation shared by the lanes (lane B the mean model),
+  # lambda 0.1 replaced by sigma 0.2: bench/mpr_sweep.py on MoPAC's final gaiting checkpoints put
+  # a_MPR below the policy's own samples at lambda 0.1 as at 1, and least below at sigma 0.2
+  stage $GAIT --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 3
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
   stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $ONE
   stage --tasks valve --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
@@ -69,8 +73,7 @@ lane_b() {
   stage $GAIT $R08 --seeds 3
   # from 2026-12-24 08:30: MPR hurt gaiting at the paper's settings (-1.03 [-1.67, -0.39], 3 seeds):
   # its second ablation, on runs a fifth of a Hopper run's cost: the mean model, lambda 0.1
-  stage $GAIT --algos "" --arm mpr_mean=mopac,mpr.mean_model=True \
-    --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 3
+  stage $GAIT --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
   # Hopper's second ablation: a third seed of MoPAC and MPR-off, then one MPR setting changed at
   # a time from MoPAC's preset (the release's stored sequence, temperature, K, sigma), seed 0
   # each, then MBPO's seed 1
