@@ -68,8 +68,8 @@ class MPRConfig:
     """run model, policy and value in bfloat16 (CPU autocast), everything kept and stored in
     float32; "auto": bfloat16 only where the CPU has it natively (AMX or AVX512-BF16:
     `device.mpr_precision`). AMX made the rollouts ~2x faster on a Xeon that has it; emulated, a
-    bfloat16 step was ~27x slower (docs/benchmarks/study.md). Off by default: equal learning in
-    bfloat16 is not yet shown"""
+    bfloat16 step was ~27x slower (docs/benchmarks/study.md). Off by default: on the valve
+    bfloat16 MoPAC ended behind float32 on 3 of 3 seeds (8.8 against 10.1 rad per episode)"""
     chunk: int = 250
     """start states evaluated per batched pass (chunk * K rows; ~250 keeps the activations in
     the allocator's cache instead of fresh pages, measured fastest in bench/bench_model.py)"""
