@@ -9,11 +9,14 @@ For every setting, from the same N start states of D_env (same elite member per 
     replay   `mpr` minus that weighted mean (`mpr/replay_loss`): what the replay loses
     policy   the deterministic policy, closed loop, same members and value terminal (and,
              in the header, the policy's own samples a ~ pi(s): the rollout MPR-off stores)
+    own      `mpr` minus the return of those samples: whether what MPR stores beats what
+             MPR-off would store from the same start states, in the same model
 each with Alg. 2's open-loop replay of a_MPR and with `mpr.feedback` (the weighted deviations
 applied around the policy at the replay's own states).
 and the spread of the sample returns within a start state (std over K, mean over N) against
 which lambda should be set, and the largest weight (1/K = uniform, 1 = argmax). An MPR-off
-run's checkpoint works too (MPR is switched on for the sweep).
+run's checkpoint works too (MPR is switched on for the sweep). MPR runs in float32 whatever the
+run trained with, unless --bf16.
 
 --real replays the same sequences in the real MuJoCo task from the same start states (the
 simulator's state set from the observation: tasks whose observation is qpos without its first
@@ -117,6 +120,8 @@ def main() -> None:
                         help="open (Alg. 2's a_MPR), feedback (mpr.feedback), or both")
     parser.add_argument("--real", action="store_true",
                         help="also replay every sequence in the real MuJoCo task")
+    parser.add_argument("--bf16", action="store_true",
+                        help="MPR under bfloat16 autocast (mpr.bf16; default float32)")
     args = parser.parse_args()
 
     bundle = checkpoint.load(args.run)
@@ -130,7 +135,8 @@ def main() -> None:
     start = agent.env_buffer.sample(args.start_states, np.random.default_rng(args.seed)).obs
     gamma, policy, value = cfg.sac.gamma, agent.sac.policy, agent.sac.terminal_value
     print(f"{args.run}: {env_id}, {agent.env_steps} env steps, horizon {args.horizon}, "
-          f"{args.start_states} start states, K {cfg.mpr.num_samples}")
+          f"{args.start_states} start states, K {cfg.mpr.num_samples}, MPR in "
+          f"{'bfloat16' if args.bf16 else 'float32'}")
     model_env = agent.model_env
     real = RealTask(env_id, start.shape[1]) if args.real else None
     for label, mean_model in (("sampled model", False), ("mean model", True)):
@@ -144,13 +150,14 @@ def main() -> None:
               f"(MPR-off's rollout) {sampled:.3f}"
               + (f"; in the real task {pol_real:.3f} and {sampled_real:.3f}" if real else ""))
         print("  replay    sigma  lambda  spread(R)  w_max  sample    mpr   mpr-sample"
-              "    gain  replay  mpr-policy" + ("     real  real-policy" if real else ""))
+              "    gain  replay  mpr-policy   own" + ("     real  real-policy" if real else ""))
         for replay, sigma, lam in itertools.product(args.replays.split(","),
                                                     map(float, args.noise.split(",")),
                                                     map(float, args.temperatures.split(","))):
             mpr_cfg = dataclasses.replace(cfg.mpr, enabled=True, noise_std=sigma,
                                           temperature=lam, relative_temperature=args.relative,
-                                          mean_model=mean_model, feedback=replay == "feedback")
+                                          mean_model=mean_model, feedback=replay == "feedback",
+                                          bf16=args.bf16)
             torch.manual_seed(args.seed)
             members = model_env.model.random_elites(len(start))
             act, sample_ret, w = optimised_sequence(model_env, policy, value, start, members,
@@ -162,7 +169,7 @@ def main() -> None:
             line = (f"  {replay:8s}  {sigma:5.2f}  {lam:6.2f}  {sample_ret.std(-1).mean():9.3f}"
                     f"  {w.amax(-1).mean():5.3f}  {sample:6.3f}  {mpr:6.3f}"
                     f"  {mpr - sample:+10.3f}  {weighted - sample:+6.3f}  {mpr - weighted:+6.3f}"
-                    f"  {mpr - pol:+10.3f}")
+                    f"  {mpr - pol:+10.3f}  {mpr - sampled:+6.3f}")
             if real:
                 mpr_real = real.discounted_return(start, args.horizon, gamma, value, act)
                 line += f"  {mpr_real:7.3f}  {mpr_real - sampled_real:+11.3f}"
