@@ -108,7 +108,8 @@ def policy_return(model_env, policy, value, start, horizon, gamma, mean_model: b
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run", help="run folder with checkpoint.pt (only read)")
+    parser.add_argument("run", help="run folder (its checkpoint.pt) or a checkpoint file, e.g. "
+                        "RUN/checkpoint_2500.pt (only read)")
     parser.add_argument("--start-states", type=int, default=1000)
     parser.add_argument("--horizon", type=int, default=5)
     parser.add_argument("--temperatures", default="1,0.3,0.1,0.03,0.01,0")

@@ -22,13 +22,16 @@ def main(argv: list[str] | None = None) -> int:
     train.add_argument("--eval-episodes", type=int, help="(default 5)")
     train.add_argument("--threads", type=int, help="torch threads (default 1)")
     train.add_argument("--device", help="torch device of training: cpu (default), cuda, cuda:N")
+    train.add_argument("--snapshot-every", type=int, metavar="STEPS",
+                       help="also keep the checkpoint every STEPS env steps as "
+                            "RUN/checkpoint_STEPS.pt (a multiple of the epoch length)")
     train.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override an agent setting, e.g. --set updates_per_step=10 "
                             "--set mpr.num_samples=50 (repeatable)")
     train.add_argument("--resume", default=None, metavar="DIR",
-                       help="continue the run in DIR (to --steps total if given; --threads and "
-                            "--device may change too; any other option given must match the "
-                            "checkpoint)")
+                       help="continue the run in DIR (to --steps total if given; --threads, "
+                            "--device and --snapshot-every may change too; any other option "
+                            "given must match the checkpoint)")
     train.add_argument("--keep-checkpoint-settings", action="store_true",
                        help="with --resume: continue with the checkpoint's settings where the "
                             "options given differ (instead of refusing)")
@@ -45,7 +48,6 @@ def main(argv: list[str] | None = None) -> int:
         print(plot_runs(args.runs, args.out, args.metric))
         return 0
 
-    from mopac_core.checkpoint import CheckpointError
     from mopac_core.run_folder import RunFolderBusy
     from mopac_core.trainer import TrainConfig, Trainer
 
@@ -55,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         except KeyError as err:
             raise SystemExit(f"--set {err.args[0]}") from None
     given = {k: getattr(args, k) for k in ("env", "algo", "seed", "eval_episodes", "threads",
-                                          "device")
+                                          "device", "snapshot_every")
              if getattr(args, k) is not None}
     if args.keep_checkpoint_settings and not args.resume:
         parser.error("--keep-checkpoint-settings applies to --resume only")
@@ -66,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
             trainer = Trainer.resume(args.resume, args.steps, settings=given,
                                      overrides=args.set,
                                      keep_settings=args.keep_checkpoint_settings)
-        except CheckpointError as err:
+        except ValueError as err:  # CheckpointError, or a setting this run cannot take
             print(f"error: {err}", file=sys.stderr)
             return 2
     else:
@@ -75,7 +77,11 @@ def main(argv: list[str] | None = None) -> int:
         agent_cfg = preset(cfg.env, cfg.algo)
         for assignment in args.set:
             apply_override(agent_cfg, assignment)
-        trainer = Trainer(cfg, agent_cfg)
+        try:
+            trainer = Trainer(cfg, agent_cfg)
+        except ValueError as err:  # a setting this run cannot take (device, snapshot_every)
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     print(f"training {trainer.cfg.algo} on {trainer.cfg.env} for {trainer.cfg.steps} steps "
           f"-> {trainer.out}", flush=True)
     if hasattr(trainer.agent, "precision"):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import shutil
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -123,6 +124,15 @@ class RunFolder:
         """Checkpoint the config and every part."""
         return checkpoint.save(self.path, {"kind": self.kind, "config": self.config(),
                                            "state": self.parts.state_dict()})
+
+    def snapshot(self, steps: int) -> Path:
+        """Keep a copy of the checkpoint as checkpoint_STEPS.pt (loadable like the checkpoint:
+        `checkpoint.load(path)`); the next `save` does not touch it."""
+        kept = self.path / f"checkpoint_{steps}.pt"
+        tmp = kept.with_suffix(".tmp")
+        shutil.copyfile(self.path / checkpoint.FILENAME, tmp)
+        os.replace(tmp, kept)
+        return kept
 
     @staticmethod
     def load(source: str | Path, kind: str) -> dict[str, Any]:

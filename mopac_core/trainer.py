@@ -40,6 +40,9 @@ class TrainConfig:
     """torch intra-op threads (one is fastest for these small networks on few cores)"""
     device: str = "cpu"
     """torch device of training: cpu, cuda or cuda:N (mopac_core.device)"""
+    snapshot_every: int = 0
+    """env steps between kept copies of the checkpoint, RUN/checkpoint_STEPS.pt (a multiple of
+    the epoch length: the checkpoints of the epochs that end there); 0 = only the latest"""
 
 
 class Trainer:
@@ -53,6 +56,10 @@ class Trainer:
         torch.set_num_threads(cfg.threads)
         select_device(cfg.device)
         self.agent_cfg = agent_cfg or preset(cfg.env, cfg.algo)
+        every, epoch = cfg.snapshot_every, self.agent_cfg.epoch_length
+        if every < 0 or every % epoch:
+            raise ValueError(f"snapshot_every {every}: a checkpoint is saved every epoch of "
+                             f"{epoch} env steps, so snapshots need a multiple of {epoch} (or 0)")
         self.out = Path(cfg.out)
         self.env, self.eval_env = make_env(cfg.env), make_env(cfg.env)
         obs_dim = self.env.observation_space.shape[0]
@@ -127,6 +134,9 @@ class Trainer:
         if not self.quiet:
             progress_line(row, self.cfg.steps)
         self.folder.save()
+        steps = self.agent.env_steps
+        if self.cfg.snapshot_every and steps % self.cfg.snapshot_every == 0:
+            self.folder.snapshot(steps)
         return row
 
     # -- checkpoints ------------------------------------------------------------------------
@@ -149,7 +159,8 @@ class Trainer:
         """A trainer continuing the run in `run_dir` (optionally to a new total of `steps`).
 
         `settings` (TrainConfig fields but steps and out) and `overrides` (`key=value` agent
-        settings) are what the caller asked for: `threads` and `device` are taken, any other
+        settings) are what the caller asked for: `threads`, `device` and `snapshot_every` are
+        taken, any other
         that differs from the checkpoint's raises CheckpointError naming it, unless
         `keep_settings` (the checkpoint's are used). CheckpointError too for a file that is not
         a trainer checkpoint. Nothing in `run_dir` is written before `run` (which refuses if
@@ -160,6 +171,7 @@ class Trainer:
         asked = dict(settings or {})
         cfg.threads = asked.pop("threads", cfg.threads)  # how to run, not what: may change
         cfg.device = asked.pop("device", cfg.device)
+        cfg.snapshot_every = asked.pop("snapshot_every", cfg.snapshot_every)
         if overrides:
             changed = from_dict(saved["agent"])
             for assignment in overrides:
