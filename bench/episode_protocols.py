@@ -13,11 +13,8 @@ import argparse
 import numpy as np
 import torch
 
-from mopac_core import checkpoint
-from mopac_core.agents import make_agent
-from mopac_core.config import from_dict
 from mopac_core.envs import make_env
-from mopac_core.termination import termination_fn
+from mopac_core.trainer import load_agent
 
 ENV = "OpenHandValve-v0"
 
@@ -37,11 +34,10 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=20)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    bundle = checkpoint.load(args.run)
+    agent, env_id = load_agent(args.run)
+    if env_id != ENV:
+        raise SystemExit(f"{args.run}: a run on {env_id}, not {ENV}")
     env = make_env(ENV)
-    agent = make_agent(env.observation_space.shape[0], env.action_space.shape[0],
-                       from_dict(bundle["config"]["agent"]), termination_fn(ENV))
-    agent.parts().load_state_dict(bundle["state"]["agent"])
     for deterministic in (True, False):
         restarted = []
         for i in range(args.episodes):

@@ -42,12 +42,8 @@ import mujoco
 import numpy as np
 import torch
 
-from mopac_core import checkpoint
-from mopac_core.agents import make_agent
-from mopac_core.config import from_dict
-from mopac_core.envs import make_env
 from mopac_core.mpr import discounted_return, optimised_sequence
-from mopac_core.termination import termination_fn
+from mopac_core.trainer import load_agent
 
 
 class RealTask:
@@ -125,13 +121,8 @@ def main() -> None:
                         help="MPR under bfloat16 autocast (mpr.bf16; default float32)")
     args = parser.parse_args()
 
-    bundle = checkpoint.load(args.run)
-    env_id = bundle["config"]["train"]["env"]
-    cfg = from_dict(bundle["config"]["agent"])
-    env = make_env(env_id)
-    agent = make_agent(env.observation_space.shape[0], env.action_space.shape[0], cfg,
-                       termination_fn(env_id))
-    agent.parts().load_state_dict(bundle["state"]["agent"])
+    agent, env_id = load_agent(args.run)
+    cfg = agent.cfg
     torch.manual_seed(args.seed)
     start = agent.env_buffer.sample(args.start_states, np.random.default_rng(args.seed)).obs
     gamma, policy, value = cfg.sac.gamma, agent.sac.policy, agent.sac.terminal_value

@@ -187,3 +187,16 @@ class Trainer:
         trainer = cls(cfg, agent_cfg, quiet)
         trainer.folder.restore(bundle, run_dir)
         return trainer
+
+
+def load_agent(path: str | Path) -> tuple[Agent, str]:
+    """(the agent, its Gymnasium id) of the trainer checkpoint at `path`, a run folder or a
+    checkpoint file (a snapshot, `checkpoint_STEPS.pt`), to look at: weights, buffers and
+    counters as saved, nothing written. CheckpointError for a file that is not a trainer's."""
+    bundle = RunFolder.load(path, Trainer.KIND)
+    env_id = bundle["config"]["train"]["env"]
+    env = make_env(env_id)
+    agent = make_agent(env.observation_space.shape[0], env.action_space.shape[0],
+                       from_dict(bundle["config"]["agent"]), termination_fn(env_id))
+    agent.parts().load_state_dict(bundle["state"]["agent"])
+    return agent, env_id

@@ -4,6 +4,7 @@ their next states, how sharply it depends on the action, how far the buffer's ac
 the current policy's, and how far the next states lie from any state the environment produced.
 
     python -m mopac_study critic runs/study/valve/mbpo/seed0 runs/study/valve/sac/seed0
+    python -m mopac_study critic RUN/checkpoint_2500.pt   (a snapshot: --snapshot-every)
 
 A critic bootstraps its target at next states s'. Real s' are states the env produced and also
 appear as training states; model-predicted s' can lie where no real state is (`s'_distance`),
@@ -48,11 +49,18 @@ def action_offset(stored: torch.Tensor, mean: torch.Tensor, sampled: torch.Tenso
     return float((stored - mean).pow(2).mean().sqrt() / spread)
 
 
+def top_rewards(reward: torch.Tensor, real: torch.Tensor) -> float:
+    """Share of `reward` [n] above the 90th percentile of the real rewards `real` [m]."""
+    return float((reward > torch.quantile(real, 0.9)).float().mean())
+
+
 def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
-    """One row per buffer of the run in `run` (its checkpoint.pt; the same rows for the same
-    `seed`): `buffer`, `size`,
+    """One row per buffer of the run in `run` (a run folder's checkpoint.pt or a checkpoint
+    file; the same rows for the same `seed`): `buffer`, `size`,
     `reward_mean`, `reward_std`, `reward_scale` (mean |r| / (1 - gamma): the size of a return
-    those rewards make), `q` (mean min_j Q_j(s, a~pi(s))), `q_next_minus_q` (mean of
+    those rewards make), `top_rewards` (share of the rewards above the 90th percentile of all
+    D_env's: about 0.1 for D_env, what share of the best real steps a model buffer holds),
+    `q` (mean min_j Q_j(s, a~pi(s))), `q_next_minus_q` (mean of
     min_j Qbar_j(s', a'~pi(s')) - Q(s, a~pi(s)) over the transitions that do not terminate),
     `q_action_spread` (mean over states of the standard deviation of Q(s, a) over uniform random
     actions), `action_offset` (root mean square of the stored action minus the current policy's
@@ -63,9 +71,9 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
     D_model how far predictions lie from them), `s'_outside` (share of s' with a coordinate
     outside the range of every state and next state in D_env), and the run's `alpha` and
     `real_ratio`."""
-    from mopac_core.trainer import Trainer
+    from mopac_core.trainer import load_agent
 
-    agent = Trainer.resume(run, quiet=True).agent
+    agent, _ = load_agent(run)
     sac, rng = agent.sac, np.random.default_rng(seed)
     buffers = {"env": agent.env_buffer}
     model_buffer = getattr(agent, "model_buffer", None)
@@ -99,6 +107,7 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
             "alpha": sac.alpha, "real_ratio": float(getattr(agent, "real_ratio", 1.0)),
             "reward_mean": float(reward.mean()), "reward_std": float(reward.std()),
             "reward_scale": float(reward.abs().mean()) / (1.0 - sac.cfg.gamma),
+            "top_rewards": top_rewards(reward, real.rew.ravel()),
             "q": float(q.mean()), "q_next_minus_q": float((q_next - q)[live].mean()),
             "q_action_spread": float(spread.mean()), "action_offset": offset,
             "entropy": float(-logp.mean()),
@@ -107,8 +116,8 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
 
 
 COLUMNS = ("buffer", "size", "alpha", "real_ratio", "reward_mean", "reward_std", "reward_scale",
-           "q", "q_next_minus_q", "q_action_spread", "action_offset", "entropy", "s'_distance",
-           "s'_outside")
+           "top_rewards", "q", "q_next_minus_q", "q_action_spread", "action_offset", "entropy",
+           "s'_distance", "s'_outside")
 
 
 def table(rows: Sequence[dict[str, float | str]]) -> str:

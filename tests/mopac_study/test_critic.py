@@ -1,5 +1,6 @@
 """`python -m mopac_study critic`: a run's critic against the rewards and states it learned from,
-per buffer, read from the checkpoint; a folder without one is refused in one line."""
+per buffer, read from the checkpoint (a run folder's or a snapshot); a folder without one is
+refused in one line."""
 
 import subprocess
 import sys
@@ -13,9 +14,9 @@ TINY = ["--set", "random_steps=50", "--set", "epoch_length=50", "--set", "model_
         "--set", "model.max_epochs=2", "--set", "sac.hidden=(32,32)", "--eval-episodes", "1"]
 
 
-def _train(run, algo: str) -> None:
+def _train(run, algo: str, *extra: str) -> None:
     subprocess.run([sys.executable, "-m", "mopac_core", "train", "--env", "InvertedPendulum-v5",
-                    "--algo", algo, "--steps", "150", "--out", str(run), *TINY],
+                    "--algo", algo, "--steps", "150", "--out", str(run), *TINY, *extra],
                    check=True, capture_output=True, timeout=600)
 
 
@@ -39,9 +40,16 @@ def test_action_offset_is_the_distance_from_the_mean_action_in_units_of_a_sample
     assert critic.action_offset(averaged, mean, sampled) < 0.5
 
 
+def test_top_rewards_is_the_share_above_the_real_90th_percentile():
+    real = torch.arange(100.0)  # 90th percentile 89.1
+    assert abs(critic.top_rewards(real, real) - 0.1) < 1e-6
+    assert critic.top_rewards(torch.full((7,), 95.0), real) == 1.0
+    assert critic.top_rewards(torch.tensor([0.0, 89.0, 90.0, 99.0]), real) == 0.5
+
+
 def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
     mbpo, sac = tmp_path / "mbpo", tmp_path / "sac"
-    _train(mbpo, "mbpo")
+    _train(mbpo, "mbpo", "--snapshot-every", "100")
     _train(sac, "sac")
     rows = critic.diagnose(mbpo) + critic.diagnose(sac)
     assert critic.diagnose(mbpo) == rows[:2]  # the same rows for the same seed
@@ -62,6 +70,12 @@ def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
     # MBPO's D_model holds the policy's own samples (of recent policies): they spread about the
     # current policy's mean action about as its samples do
     assert 0.5 < model["action_offset"] < 2.0
+    # no real reward above InvertedPendulum's 1 a step, which is also its 90th percentile (the
+    # model predicts some above it)
+    assert env["top_rewards"] == 0.0 and 0.0 <= model["top_rewards"] < 1.0
+    # a snapshot reads as the run did then
+    snapshot = critic.diagnose(mbpo / "checkpoint_100.pt")
+    assert snapshot[0]["size"] == 100 and snapshot[0]["run"].endswith("_100.pt")
 
     out = subprocess.run([sys.executable, "-m", "mopac_study", "critic", str(mbpo)],
                          capture_output=True, text=True, timeout=300, check=True).stdout
