@@ -160,6 +160,9 @@ class RunSpec:
     """the arm's name (the algo's when empty)"""
     arm_overrides: tuple[str, ...] = ()
     """the arm's own settings, applied after the study's"""
+    snapshot_every: int = 0
+    """keep the checkpoint every this many env steps (TrainConfig.snapshot_every); how the run
+    is kept, not what it trains: a resume may change it"""
 
     @property
     def line(self) -> str:
@@ -190,7 +193,7 @@ def agent_config(spec: RunSpec) -> AgentConfig:
 def plan(tasks: Sequence[str], algos: Sequence[str], seeds: Sequence[int],
          steps: int | dict[str, int], out: str | Path, overrides: Sequence[str] = (),
          eval_episodes: int = 5, thresholds: dict[str, float] | None = None,
-         arms: Sequence[Arm] = ()) -> list[RunSpec]:
+         arms: Sequence[Arm] = (), snapshot_every: int = 0) -> list[RunSpec]:
     """The study's runs, ordered task by task, then seed by seed, then algorithm (the plain
     algorithms, then the arms): a study cut off early has the same seeds for every line of its
     first tasks. `steps`: env steps per run, one budget for all tasks or one per task."""
@@ -206,7 +209,8 @@ def plan(tasks: Sequence[str], algos: Sequence[str], seeds: Sequence[int],
         raise ValueError(f"two lines of the study share a name: {names}")
     return [RunSpec(task, task_spec(task, thresholds).env, arm.algo, seed, budgets[task],
                     str(Path(out) / task / arm.name / f"seed{seed}"), tuple(overrides),
-                    eval_episodes, "" if arm.name == arm.algo else arm.name, arm.overrides)
+                    eval_episodes, "" if arm.name == arm.algo else arm.name, arm.overrides,
+                    snapshot_every)
             for task in tasks for seed in seeds for arm in lines]
 
 
@@ -260,11 +264,13 @@ def execute(spec: RunSpec, quiet: bool = False) -> str:
     if status == "done":
         return f"{spec.folder}: done ({steps} steps), skipped"
     if status == "partial":
-        trainer = Trainer.resume(spec.folder, spec.steps, quiet=quiet)
+        trainer = Trainer.resume(spec.folder, spec.steps, quiet=quiet,
+                                 settings={"snapshot_every": spec.snapshot_every})
         what = f"resumed at {steps} steps"
     else:
         cfg = TrainConfig(env=spec.env, algo=spec.algo, steps=spec.steps, seed=spec.seed,
-                          out=spec.folder, eval_episodes=spec.eval_episodes)
+                          out=spec.folder, eval_episodes=spec.eval_episodes,
+                          snapshot_every=spec.snapshot_every)
         trainer = Trainer(cfg, agent_config(spec), quiet=quiet)
         what = "trained"
     if not quiet:
@@ -700,6 +706,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     tasks.add_argument("--address", metavar="ADDR",
                        help="with --backend ray: the Ray cluster's address (auto, HOST:PORT or "
                             "ray://HOST:10001); OUT must then be on a shared filesystem")
+    tasks.add_argument("--snapshot-every", type=int, default=0, metavar="STEPS",
+                       help="also keep each run's checkpoint every STEPS env steps as "
+                            "checkpoint_STEPS.pt (a multiple of the epoch length)")
     tasks.add_argument("--summary-only", action="store_true",
                        help="do not train; summarise and plot what the runs have logged")
     tasks.add_argument("--archive", metavar="DEST",
@@ -711,7 +720,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     rand.add_argument("--seed", type=int, default=0)
     critic_cmd = sub.add_parser("critic", help="a run's critic against the rewards and states "
                                 "it learned from (from its checkpoint)")
-    critic_cmd.add_argument("runs", nargs="+", metavar="RUN", help="run folders")
+    critic_cmd.add_argument("runs", nargs="+", metavar="RUN",
+                            help="run folders, or checkpoint files (snapshots)")
     args = parser.parse_args(argv)
     if args.command == "tasks" and args.address is not None and args.backend != "ray":
         tasks.error("--address is a Ray cluster's address: it needs --backend ray")
@@ -738,7 +748,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         specs = plan(args.tasks.split(","), [a for a in args.algos.split(",") if a],
                      range(args.seeds), args.steps, args.out, args.set, args.eval_episodes,
-                     thresholds, [parse_arm(a) for a in args.arm])
+                     thresholds, [parse_arm(a) for a in args.arm], args.snapshot_every)
         for spec in specs:
             agent_config(spec)
         if not args.summary_only:

@@ -1,6 +1,7 @@
 """The study runner: a tiny two-algorithm study writes its CSVs, summary and plot, an
-interrupted study continues where it stopped (finished runs skipped, a partial run resumed),
-and its archive without checkpoints summarises the same and, put back, is not trained again."""
+interrupted study continues where it stopped (finished runs skipped, a partial run resumed,
+with snapshots if asked), and its archive without checkpoints summarises the same and, put
+back, is not trained again."""
 
 import csv
 import json
@@ -62,8 +63,12 @@ def test_study_writes_results_and_resumes_after_a_kill(tmp_path):
     assert _checkpoint_steps(sac) == STEPS
     sac_checkpoint_mtime = (sac / "checkpoint.pt").stat().st_mtime_ns
 
-    done = subprocess.run(_study(out), capture_output=True, text=True, timeout=600)
+    done = subprocess.run(_study(out, "--snapshot-every", "100"), capture_output=True,
+                          text=True, timeout=600)
     assert done.returncode == 0, done.stderr
+    # the resumed run keeps its checkpoints from now on (the resume takes the setting); the
+    # finished one is not touched
+    assert (mopac / f"checkpoint_{STEPS}.pt").exists() and not list(sac.glob("checkpoint_*"))
     assert f"{sac}: done ({STEPS} steps), skipped" in done.stdout
     assert f"{mopac}: resumed at {killed_at} steps, now {STEPS} steps" in done.stdout
     assert (sac / "checkpoint.pt").stat().st_mtime_ns == sac_checkpoint_mtime
