@@ -41,6 +41,12 @@ OUT=/work/study4/runs
 SETS="--eval-episodes 10 --set rollout_start_states=2000 --set updates_per_step=10 --set mbpo:rollout_start_states=100000"
 OFF="--arm mpr_off=mopac,mpr.enabled=False"
 HOPPER="--tasks Hopper-v5 --steps 20000 --eval-episodes 10 --out /work/study4/hopper --jobs 1"
+# From 2026-12-24 10:15 UTC the Hopper stages run from frozen 763c504, which trains
+# bit-identically to cd29301 (750 valve steps of MoPAC from both: every progress.csv value but
+# wall time, 271 of 272 checkpoint entries, all but the wall clock) and keeps each run's checkpoint
+# every 5,000 steps (`--snapshot-every`), so what MPR stores on Hopper can be looked at mid-training
+HOPPER_AT=/work/frozen/763c504
+hopper_stage() { (cd "$HOPPER_AT" && stage "$@" --snapshot-every 5000); }
 stage() { echo "== $(date -u +%FT%TZ) $*"; $PY "$@" || echo "!! stage failed: $*"; }
 ONE="$SETS --out $OUT --jobs 1"  # the hand runs, one at a time per lane
 # From 2026-12-24 05:30 UTC (a new machine again; mbpo_r08's and MoPAC's gaiting seeds in progress
@@ -77,11 +83,11 @@ lane_b() {
   # Hopper's second ablation: a third seed of MoPAC and MPR-off, then one MPR setting changed at
   # a time from MoPAC's preset (the release's stored sequence, temperature, K, sigma), seed 0
   # each, then MBPO's seed 1
-  stage $HOPPER --algos mopac $OFF --seeds 3
-  stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True \
+  hopper_stage $HOPPER --algos mopac $OFF --seeds 3
+  hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True \
     --arm mpr_t01=mopac,mpr.temperature=0.1 --arm mpr_k20=mopac,mpr.num_samples=20 \
     --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
-  stage $HOPPER --algos mbpo --seeds 2
+  hopper_stage $HOPPER --algos mbpo --seeds 2
 }
 # LANES="b" ./run.sh restarts one lane alone (after its stages changed), the other running on
 for lane in ${LANES:-a b}; do "lane_$lane" & done

@@ -4,9 +4,10 @@
 # done, so only what is missing is trained), then the queue and the load log, in the background.
 # Run from the main checkout after `make install`: docs/benchmarks/study4/setup.sh
 set -eu
-COMMIT=cd29301
 cd /work/main
-[ -d /work/frozen/$COMMIT ] || git worktree add --detach /work/frozen/$COMMIT $COMMIT
+for FREEZE in cd29301 763c504; do  # the hand stages' freeze, the Hopper stages' (run.sh)
+  [ -d /work/frozen/$FREEZE ] || git worktree add --detach /work/frozen/$FREEZE $FREEZE
+done
 mkdir -p /work/study4/runs
 cp docs/benchmarks/study4/{run.sh,report.sh,load.sh} /work/study4/
 # the hand runs' archive is study4/TASK/..., the Hopper runs' study4/hopper/Hopper-v5/...
