@@ -61,27 +61,23 @@ def main(argv: list[str] | None = None) -> int:
              if getattr(args, k) is not None}
     if args.keep_checkpoint_settings and not args.resume:
         parser.error("--keep-checkpoint-settings applies to --resume only")
-    if args.resume:
-        if args.out:
-            parser.error("--out with --resume: a resumed run continues in its own folder")
-        try:
+    if args.resume and args.out:
+        parser.error("--out with --resume: a resumed run continues in its own folder")
+    try:
+        if args.resume:
             trainer = Trainer.resume(args.resume, args.steps, settings=given,
                                      overrides=args.set,
                                      keep_settings=args.keep_checkpoint_settings)
-        except ValueError as err:  # CheckpointError, or a setting this run cannot take
-            print(f"error: {err}", file=sys.stderr)
-            return 2
-    else:
-        cfg = TrainConfig(**given, **({} if args.steps is None else {"steps": args.steps}))
-        cfg.out = args.out or f"runs/{cfg.env}/{cfg.algo}/seed{cfg.seed}"
-        agent_cfg = preset(cfg.env, cfg.algo)
-        for assignment in args.set:
-            apply_override(agent_cfg, assignment)
-        try:
+        else:
+            cfg = TrainConfig(**given, **({} if args.steps is None else {"steps": args.steps}))
+            cfg.out = args.out or f"runs/{cfg.env}/{cfg.algo}/seed{cfg.seed}"
+            agent_cfg = preset(cfg.env, cfg.algo)
+            for assignment in args.set:
+                apply_override(agent_cfg, assignment)
             trainer = Trainer(cfg, agent_cfg)
-        except ValueError as err:  # a setting this run cannot take (device, snapshot_every)
-            print(f"error: {err}", file=sys.stderr)
-            return 2
+    except ValueError as err:  # CheckpointError, or a setting this run cannot take
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     print(f"training {trainer.cfg.algo} on {trainer.cfg.env} for {trainer.cfg.steps} steps "
           f"-> {trainer.out}", flush=True)
     if hasattr(trainer.agent, "precision"):

@@ -160,8 +160,7 @@ class Trainer:
 
         `settings` (TrainConfig fields but steps and out) and `overrides` (`key=value` agent
         settings) are what the caller asked for: `threads`, `device` and `snapshot_every` are
-        taken, any other
-        that differs from the checkpoint's raises CheckpointError naming it, unless
+        taken, any other that differs from the checkpoint's raises CheckpointError naming it, unless
         `keep_settings` (the checkpoint's are used). CheckpointError too for a file that is not
         a trainer checkpoint. Nothing in `run_dir` is written before `run` (which refuses if
         another process trains there, or trained there since the checkpoint was read)."""
