@@ -49,6 +49,11 @@ def action_offset(stored: torch.Tensor, mean: torch.Tensor, sampled: torch.Tenso
     return float((stored - mean).pow(2).mean().sqrt() / spread)
 
 
+def at_bound(actions: torch.Tensor, margin: float = 0.05) -> float:
+    """Share of the coordinates of `actions` [n, a] (in [-1, 1]) within `margin` of a bound."""
+    return float((actions.abs() > 1.0 - margin).float().mean())
+
+
 def top_rewards(reward: torch.Tensor, real: torch.Tensor) -> float:
     """Share of `reward` [n] above the 90th percentile of the real rewards `real` [m]."""
     return float((reward > torch.quantile(real, 0.9)).float().mean())
@@ -65,7 +70,10 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
     `q_action_spread` (mean over states of the standard deviation of Q(s, a) over uniform random
     actions), `action_offset` (root mean square of the stored action minus the current policy's
     deterministic action, over the same for the policy's own samples: 1 = the buffer's actions
-    spread about the policy as its samples do, below 1 narrower), `entropy`
+    spread about the policy as its samples do, below 1 narrower), `at_bound` (share of the
+    stored action coordinates within 0.05 of -1 or 1: MPR's weighted mean of clipped noisy
+    actions lies inside the bounds where the policy acts at them), `terminal` (share of the
+    transitions that end their episode), `entropy`
     (-mean log pi(a~|s)), `s'_distance` (median distance of s' to the nearest other D_env state,
     in D_env standard deviations per dimension: for D_env the spacing of real states, for
     D_model how far predictions lie from them), `s'_outside` (share of s' with a coordinate
@@ -110,14 +118,15 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
             "top_rewards": top_rewards(reward, real.rew.ravel()),
             "q": float(q.mean()), "q_next_minus_q": float((q_next - q)[live].mean()),
             "q_action_spread": float(spread.mean()), "action_offset": offset,
+            "at_bound": at_bound(batch.act), "terminal": float(batch.done.float().mean()),
             "entropy": float(-logp.mean()),
             "s'_distance": float(distance.median()), "s'_outside": float(outside.float().mean())})
     return rows
 
 
 COLUMNS = ("buffer", "size", "alpha", "real_ratio", "reward_mean", "reward_std", "reward_scale",
-           "top_rewards", "q", "q_next_minus_q", "q_action_spread", "action_offset", "entropy",
-           "s'_distance", "s'_outside")
+           "top_rewards", "q", "q_next_minus_q", "q_action_spread", "action_offset", "at_bound",
+           "terminal", "entropy", "s'_distance", "s'_outside")
 
 
 def table(rows: Sequence[dict[str, float | str]]) -> str:

@@ -40,6 +40,15 @@ def test_action_offset_is_the_distance_from_the_mean_action_in_units_of_a_sample
     assert critic.action_offset(averaged, mean, sampled) < 0.5
 
 
+def test_at_bound_is_the_share_of_coordinates_near_minus_or_plus_one():
+    actions = torch.tensor([[1.0, -0.97], [0.9, 0.0]])
+    assert critic.at_bound(actions) == 0.5
+    assert critic.at_bound(actions, margin=0.2) == 0.75
+    # the mean of clipped noisy actions about a bound lies inside it
+    noisy = (torch.ones(10_000, 1) + 0.5 * torch.randn(10_000, 1)).clamp(-1.0, 1.0)
+    assert critic.at_bound(noisy) > 0.4 and critic.at_bound(noisy.mean(0, keepdim=True)) == 0.0
+
+
 def test_top_rewards_is_the_share_above_the_real_90th_percentile():
     real = torch.arange(100.0)  # 90th percentile 89.1
     assert abs(critic.top_rewards(real, real) - 0.1) < 1e-6
@@ -70,6 +79,8 @@ def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
     # MBPO's D_model holds the policy's own samples (of recent policies): they spread about the
     # current policy's mean action about as its samples do
     assert 0.5 < model["action_offset"] < 2.0
+    # InvertedPendulum-v5 ends an episode when the pole falls: 150 real steps hold at least one
+    assert 0.0 < env["terminal"] < 0.5 and 0.0 <= model["at_bound"] <= 1.0
     # no real reward above InvertedPendulum's 1 a step, which is also its 90th percentile (the
     # model predicts some above it)
     assert env["top_rewards"] == 0.0 and 0.0 <= model["top_rewards"] < 1.0

@@ -60,36 +60,38 @@ ONE="$SETS --out $OUT --jobs 1"  # the hand runs, one at a time per lane
 # runs the bf16 arm's seeds 1-2 (the issue's 3 seeds) right after gaiting, before the knob's and
 # the valve baselines' seeds 3-4 (beyond the issue's 3); the machine of 05:51 (AMD EPYC family 26
 # model 2, AVX512-BF16) runs bfloat16 natively, a paper-sized MPR 11.4 s against 29.0 s in float32.
+# From 2026-12-24 12:05 UTC (the machine of 05:51 kept; its runs stopped with the last session):
+# first the two runs in progress (knob MoPAC seed 3, gaiting's mean model seed 2). Then lane A
+# asks whether sigma is also what decides the valve, where MPR helps: sigma 0.2 removed MPR's harm
+# on gaiting; if it removes MPR's gain on the valve, the noise explores where the valve needs it
+# (~16 min a run here). Then the valve's mean model (gaiting's other second-ablation arm). Lane B
+# runs Hopper's sigma 0.2 at seeds 0-1, paired with MoPAC's and MPR-off's seeds 0-1.
+# Done and left out: every valve, gaiting and knob arm the issue asks for (3-5 seeds), valve bf16
+# and gaiting sigma 0.2 at 3 seeds, gaiting's mean model seeds 0-1, Hopper MoPAC / MPR-off seeds
+# 0-1 and MBPO seed 0.
 GAIT="--tasks gaiting --steps 10000 $ONE"
-R08="--algos= --arm mbpo_r08=mbpo,real_ratio=0.8"
+VALVE="--tasks valve --steps 5000 $ONE"
+first_a() { stage --tasks knob --algos mopac --seeds 4 --steps 5000 $ONE; }
+first_b() { stage $GAIT --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3; }
 lane_a() {
-  stage $GAIT $R08 --seeds 1
-  stage $GAIT --algos mbpo,sac --seeds 3
-  stage --tasks valve --algos "" --arm mpr_bf16=mopac,mpr.bf16=True --seeds 3 --steps 5000 $ONE
-  # from 2026-12-24 09:04: gaiting's second ablation shared by the lanes (lane B the mean model),
-  # lambda 0.1 replaced by sigma 0.2: bench/mpr_sweep.py on MoPAC's final gaiting checkpoints put
-  # a_MPR below the policy's own samples at lambda 0.1 as at 1, and least below at sigma 0.2
-  stage $GAIT --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 3
+  stage $VALVE --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 3
+  stage $VALVE --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
+  hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
+  hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True --seeds 1
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
-  stage --tasks valve --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5 --steps 5000 $ONE
-  stage --tasks valve --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3 --steps 5000 $ONE
+  stage $VALVE --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5
 }
 lane_b() {
-  stage $GAIT --algos mopac $OFF --seeds 3
-  stage $GAIT $R08 --seeds 3
-  # from 2026-12-24 08:30: MPR hurt gaiting at the paper's settings (-1.03 [-1.67, -0.39], 3 seeds):
-  # its second ablation, on runs a fifth of a Hopper run's cost: the mean model, lambda 0.1
-  stage $GAIT --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
-  # Hopper's second ablation: a third seed of MoPAC and MPR-off, then one MPR setting changed at
-  # a time from MoPAC's preset (the release's stored sequence, temperature, K, sigma), seed 0
-  # each, then MBPO's seed 1
-  hopper_stage $HOPPER --algos mopac $OFF --seeds 3
-  hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True \
-    --arm mpr_t01=mopac,mpr.temperature=0.1 --arm mpr_k20=mopac,mpr.num_samples=20 \
-    --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
+  hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 2
+  hopper_stage $HOPPER --algos "" --arm mpr_k20=mopac,mpr.num_samples=20 --seeds 1
   hopper_stage $HOPPER --algos mbpo --seeds 2
+  hopper_stage $HOPPER --algos mopac $OFF --seeds 3
 }
-# LANES="b" ./run.sh restarts one lane alone (after its stages changed), the other running on
-for lane in ${LANES:-a b}; do "lane_$lane" & done
-wait
+# STEPS="lanes" ./run.sh skips the first step; LANES="b" restarts one lane alone
+for step in ${STEPS:-first lanes}; do
+  case $step in
+    first) first_a & first_b & wait ;;
+    lanes) for lane in ${LANES:-a b}; do "lane_$lane" & done; wait ;;
+  esac
+done
 echo "== $(date -u +%FT%TZ) queue done"
