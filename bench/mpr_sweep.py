@@ -12,7 +12,9 @@ For every setting, from the same N start states of D_env (same elite member per 
     own      `mpr` minus the return of those samples: whether what MPR stores beats what
              MPR-off would store from the same start states, in the same model
 each with Alg. 2's open-loop replay of a_MPR and with `mpr.feedback` (the weighted deviations
-applied around the policy at the replay's own states).
+applied around the policy at the replay's own states), or with `--replays unclipped`
+`mpr.mean_before_clip` (the weighted mean of the unclipped noisy actions, clipped once);
+`at_bound` is the share of the replayed action coordinates within 0.05 of a bound.
 and the spread of the sample returns within a start state (std over K, mean over N) against
 which lambda should be set, and the largest weight (1/K = uniform, 1 = argmax). An MPR-off
 run's checkpoint works too (MPR is switched on for the sweep). MPR runs in float32 whatever the
@@ -114,7 +116,8 @@ def main() -> None:
                         help="lambda in std units of the K returns (mpr.relative_temperature)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--replays", default="open,feedback",
-                        help="open (Alg. 2's a_MPR), feedback (mpr.feedback), or both")
+                        help="comma list of open (Alg. 2's a_MPR), feedback (mpr.feedback), "
+                        "unclipped (mpr.mean_before_clip)")
     parser.add_argument("--real", action="store_true",
                         help="also replay every sequence in the real MuJoCo task")
     parser.add_argument("--bf16", action="store_true",
@@ -142,26 +145,28 @@ def main() -> None:
               f"(MPR-off's rollout) {sampled:.3f}"
               + (f"; in the real task {pol_real:.3f} and {sampled_real:.3f}" if real else ""))
         print("  replay    sigma  lambda  spread(R)  w_max  sample    mpr   mpr-sample"
-              "    gain  replay  mpr-policy   own" + ("     real  real-policy" if real else ""))
+              "    gain  replay  mpr-policy   own  at_bound"
+              + ("     real  real-policy" if real else ""))
         for replay, sigma, lam in itertools.product(args.replays.split(","),
                                                     map(float, args.noise.split(",")),
                                                     map(float, args.temperatures.split(","))):
             mpr_cfg = dataclasses.replace(cfg.mpr, enabled=True, noise_std=sigma,
                                           temperature=lam, relative_temperature=args.relative,
                                           mean_model=mean_model, feedback=replay == "feedback",
-                                          bf16=args.bf16)
+                                          mean_before_clip=replay == "unclipped", bf16=args.bf16)
             torch.manual_seed(args.seed)
             members = model_env.model.random_elites(len(start))
             act, sample_ret, w = optimised_sequence(model_env, policy, value, start, members,
                                                     args.horizon, gamma, mpr_cfg)
-            ret, _, _ = discounted_return(model_env, start, members, args.horizon, gamma,
-                                          value, act, mean_model)
+            ret, replayed, _ = discounted_return(model_env, start, members, args.horizon,
+                                                 gamma, value, act, mean_model)
             sample, mpr = float(sample_ret.mean()), float(ret.mean())
             weighted = float((w * sample_ret).sum(-1).mean())
             line = (f"  {replay:8s}  {sigma:5.2f}  {lam:6.2f}  {sample_ret.std(-1).mean():9.3f}"
                     f"  {w.amax(-1).mean():5.3f}  {sample:6.3f}  {mpr:6.3f}"
                     f"  {mpr - sample:+10.3f}  {weighted - sample:+6.3f}  {mpr - weighted:+6.3f}"
-                    f"  {mpr - pol:+10.3f}  {mpr - sampled:+6.3f}")
+                    f"  {mpr - pol:+10.3f}  {mpr - sampled:+6.3f}"
+                    f"  {(replayed.abs() > 0.95).float().mean():8.3f}")
             if real:
                 mpr_real = real.discounted_return(start, args.horizon, gamma, value, act)
                 line += f"  {mpr_real:7.3f}  {mpr_real - sampled_real:+11.3f}"

@@ -10,6 +10,8 @@ For each start state s_0 (one random elite member f per start state):
              std of R over the K samples of that start state, so it does not depend on the task's
              reward scale)
     a_MPR = sum_i w^i u^i                                           (weighted mean, [H, a])
+            (or, with `mean_before_clip`, clip(sum_i w^i (a_t^i + n_t^i), -1, 1): Alg. 2's
+             a + sum_i w^i n^i, clipped once, so a policy acting at a bound keeps it)
 and a_MPR is replayed from s_0 through f; those transitions (up to a termination) go to D_model.
 `alive` is 0 after a sample's model state terminated: no reward and no value terminal after it.
 The weighted mean of in-bound actions is in bounds, so the stored actions are the env's actions.
@@ -61,6 +63,12 @@ class MPRConfig:
     samples' noise, actions clipped at +-RELEASE_CLIP (samples too), so D_model holds actions
     noisier than the policy's and outside the env's bounds; Alg. 2 as read here is the weighted
     mean of the executed actions"""
+    mean_before_clip: bool = False
+    """store the weighted mean of the unclipped noisy actions a + n, clipped once, instead of the
+    weighted mean of the executed (each clipped) actions: where the policy acts at a bound the
+    mean of clipped noisy actions lies inside it (0.80 at a bound, sigma 0.5, uniform weights),
+    so without this D_model holds no action at the bounds; the samples are executed clipped
+    either way"""
     mean_model: bool = False
     """evaluate the samples and replay a_MPR with each member's mean prediction, so the weights
     rank actions rather than the model's sampling noise, which the replay would not draw again"""
@@ -122,13 +130,14 @@ def optimised_sequence(model_env: ModelEnv, policy: TanhGaussianPolicy, value: V
     a_MPR, or with `feedback` the weighted deviations around the policy at obs), the sample
     returns [n, K] and the weights [n, K]. The replay may be run in the model or, for a check,
     in the real environment from the same start states."""
-    if cfg.feedback and cfg.release_replay:
-        raise ValueError("mpr.feedback and mpr.release_replay are two different replays: "
-                         "choose one")
+    if sum((cfg.feedback, cfg.release_replay, cfg.mean_before_clip)) > 1:
+        raise ValueError("mpr.feedback, mpr.release_replay and mpr.mean_before_clip are "
+                         "different replays: choose one")
     n, k, act_dim = len(s0), cfg.num_samples, policy.act_dim
     bound = RELEASE_CLIP if cfg.release_replay else 1.0
     deviations: list[torch.Tensor] = []  # with feedback: u_t - mu(s_t) per sample, per step
     noises: list[torch.Tensor] = []  # with release_replay: n_t per sample, per step
+    unclipped: list[torch.Tensor] = []  # with mean_before_clip: a_t + n_t per sample, per step
 
     def noisy_policy(t: int, obs: torch.Tensor) -> torch.Tensor:
         act, _ = policy(obs)
@@ -138,6 +147,8 @@ def optimised_sequence(model_env: ModelEnv, policy: TanhGaussianPolicy, value: V
             deviations.append(executed - policy(obs, True)[0])
         if cfg.release_replay:
             noises.append(noise)
+        if cfg.mean_before_clip:
+            unclipped.append(act + noise)
         return executed
 
     with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
@@ -159,7 +170,11 @@ def optimised_sequence(model_env: ModelEnv, policy: TanhGaussianPolicy, value: V
         def replay(t: int, obs: torch.Tensor) -> torch.Tensor:
             return sequence[t]
     else:
-        a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
+        if cfg.mean_before_clip:
+            a_mpr = torch.einsum("nk,tnka->tna", w, torch.stack(unclipped).float().view(
+                horizon, n, k, act_dim)).clamp(-1.0, 1.0)
+        else:
+            a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
 
         def replay(t: int, obs: torch.Tensor) -> torch.Tensor:
             return a_mpr[t]

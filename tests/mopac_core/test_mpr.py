@@ -104,9 +104,41 @@ def test_release_replay_stores_sample_zero_plus_the_weighted_noise_within_its_wi
     rollout, _ = model_predictive_rollouts(env, ZeroPolicy(), _zero_value, start, horizon, 0.9,
                                            cfg)
     assert rollout.act.abs().max() <= 1.4
-    with pytest.raises(ValueError, match="two different replays"):
+    with pytest.raises(ValueError, match="different replays"):
         optimised_sequence(env, ZeroPolicy(), _zero_value, start, members, horizon, 0.9,
                            MPRConfig(release_replay=True, feedback=True))
+
+
+class AtBound(ZeroPolicy):
+    """pi(s) = 1 for every state: a policy acting at the upper bound."""
+
+    def forward(self, obs, deterministic=False):
+        return torch.ones(len(obs), 1), torch.zeros(len(obs))
+
+
+def test_the_mean_of_clipped_noisy_actions_leaves_the_bound_and_mean_before_clip_keeps_it():
+    """A policy at the bound, uniform weights (lambda -> inf): the weighted mean of the executed
+    actions clip(1 + n) is E[clip(1 + n)] = 1 - sigma / sqrt(2 pi) = 0.80 at sigma 0.5; the mean
+    of the unclipped 1 + n, clipped once, is 1 +- 0.05 (K = 100) clipped: at the bound for about
+    half the steps. The samples are executed clipped either way."""
+    model = PointMass(goal=10.0)  # no reward difference to select: the weights stay uniform
+    env = ModelEnv(model, model.terminated)
+    start = torch.zeros(200, 2)
+    stored = {}
+    for before in (False, True):
+        cfg = MPRConfig(num_samples=100, noise_std=0.5, temperature=1e9, mean_before_clip=before)
+        torch.manual_seed(2)
+        stored[before], _ = model_predictive_rollouts(env, AtBound(), _zero_value, start, 3, 0.9,
+                                                      cfg)
+    inside = stored[False].act
+    assert inside.mean().item() == pytest.approx(1 - 0.5 / (2 * torch.pi) ** 0.5, abs=0.01)
+    assert inside.max() < 0.95
+    kept = stored[True].act
+    assert kept.max() <= 1.0 and kept.min() > 0.8
+    assert 0.3 < (kept == 1.0).float().mean().item() < 0.7
+    with pytest.raises(ValueError, match="different replays"):
+        optimised_sequence(env, AtBound(), _zero_value, start, torch.zeros(200, dtype=torch.long),
+                           3, 0.9, MPRConfig(mean_before_clip=True, feedback=True))
 
 
 def test_lambda_to_zero_reproduces_the_best_sample_return():
