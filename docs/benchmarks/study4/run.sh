@@ -73,8 +73,19 @@ GAIT="--tasks gaiting --steps 10000 $ONE"
 VALVE="--tasks valve --steps 5000 $ONE"
 first_a() { stage --tasks knob --algos mopac --seeds 4 --steps 5000 $ONE; }
 first_b() { stage $GAIT --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3; }
+# From 2026-12-24 12:35 UTC lane A runs the arm `mpr_unclipped` (`mpr.mean_before_clip`, new in
+# 7da484b) after the valve's sigma 0.2: MoPAC's D_model holds no action coordinate within 0.05
+# of a bound on either hand task, where the real data holds 11-23 % (critic's `at_bound`), because
+# Alg. 2 as read here averages actions each clipped to the bounds; the arm stores the weighted
+# mean of the unclipped noisy actions, clipped once. Its stages run from frozen 7da484b, which
+# trains bit-identically to cd29301 at every other setting (750 valve steps of MoPAC).
+UNCLIPPED_AT=/work/frozen/7da484b
+unclipped_stage() { (cd "$UNCLIPPED_AT" && stage "$@" --algos "" \
+  --arm mpr_unclipped=mopac,mpr.mean_before_clip=True --seeds 3); }
 lane_a() {
   stage $VALVE --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 3
+  unclipped_stage $GAIT
+  unclipped_stage $VALVE
   stage $VALVE --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
   hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
   hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True --seeds 1
