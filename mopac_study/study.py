@@ -668,6 +668,19 @@ def _window(text: str) -> tuple[int, int]:
     return lo, hi
 
 
+def seeds(text: str) -> range:
+    """--seeds: N (seeds 0..N-1) or A:B (seeds A..B-1, as a Python slice), so a study's seeds
+    can be split between machines or lanes; argparse.ArgumentTypeError otherwise."""
+    lo, _, hi = text.rpartition(":")
+    try:
+        chosen = range(int(lo), int(hi)) if lo else range(int(hi))
+    except ValueError:
+        chosen = range(0)
+    if not len(chosen) or chosen.start < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: give N > 0 or A:B with 0 <= A < B")
+    return chosen
+
+
 def _budgets(text: str) -> int | dict[str, int]:
     """--steps: N, or TASK=N,TASK=N,..."""
     return int(text) if "=" not in text else _per_task(text.split(","), int, "--steps")
@@ -684,7 +697,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                        help="comma list of plain algorithms (may be empty with --arm)")
     tasks.add_argument("--arm", action="append", default=[], metavar="NAME=ALGO[,KEY=VALUE...]",
                        help="a further line: ALGO with settings changed (an ablation)")
-    tasks.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1")
+    tasks.add_argument("--seeds", type=seeds, default=range(3),
+                       help="N: seeds 0..N-1; A:B: seeds A..B-1 (--seeds 3:5 adds seeds 3-4)")
     tasks.add_argument("--steps", type=_budgets, default=2500, metavar="N|TASK=N,...",
                        help="env steps per run: for every task, or per task "
                             "(valve=5000,gaiting=10000)")
@@ -747,7 +761,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     windows = _per_task(args.window, _window, "--window")
     try:
         specs = plan(args.tasks.split(","), [a for a in args.algos.split(",") if a],
-                     range(args.seeds), args.steps, args.out, args.set, args.eval_episodes,
+                     args.seeds, args.steps, args.out, args.set, args.eval_episodes,
                      thresholds, [parse_arm(a) for a in args.arm], args.snapshot_every)
         for spec in specs:
             agent_config(spec)

@@ -3,6 +3,7 @@ interrupted study continues where it stopped (finished runs skipped, a partial r
 with snapshots if asked), and its archive without checkpoints summarises the same and, put
 back, is not trained again."""
 
+import argparse
 import csv
 import json
 import math
@@ -269,6 +270,13 @@ def test_arms_get_their_own_folders_settings_and_lines(tmp_path):
         study.parse_arm("broken=ppo")
     with pytest.raises(ValueError, match="share a name"):
         study.plan(["valve"], ["mopac"], [0], 500, tmp_path, arms=[study.Arm("mopac", "mbpo")])
+
+
+def test_seeds_are_a_count_or_a_range():
+    assert study.seeds("3") == range(3) and study.seeds("3:5") == range(3, 5)
+    for bad in ("0", "4:4", "5:3", "-1:2", "x"):
+        with pytest.raises(argparse.ArgumentTypeError, match="give N > 0 or A:B"):
+            study.seeds(bad)
 
 
 def test_difference_interval_is_welchs():
