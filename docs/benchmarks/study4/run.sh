@@ -73,19 +73,22 @@ GAIT="--tasks gaiting --steps 10000 $ONE"
 VALVE="--tasks valve --steps 5000 $ONE"
 first_a() { stage --tasks knob --algos mopac --seeds 4 --steps 5000 $ONE; }
 first_b() { stage $GAIT --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3; }
-# From 2026-12-24 12:35 UTC lane A runs the arm `mpr_unclipped` (`mpr.mean_before_clip`, new in
-# 7da484b) after the valve's sigma 0.2: MoPAC's D_model holds no action coordinate within 0.05
-# of a bound on either hand task, where the real data holds 11-23 % (critic's `at_bound`), because
-# Alg. 2 as read here averages actions each clipped to the bounds; the arm stores the weighted
-# mean of the unclipped noisy actions, clipped once. Its stages run from frozen 7da484b, which
-# trains bit-identically to cd29301 at every other setting (750 valve steps of MoPAC).
-UNCLIPPED_AT=/work/frozen/7da484b
+# From 2026-12-24 12:35 UTC the arm `mpr_unclipped` (`mpr.mean_before_clip`, new in 7da484b):
+# MoPAC's D_model holds no action coordinate within 0.05 of a bound on either hand task, where
+# the real data holds 11-23 % (critic's `at_bound`), because Alg. 2 as read here averages actions
+# each clipped to the bounds; the arm stores the weighted mean of the unclipped noisy actions,
+# clipped once. 7da484b trains bit-identically to cd29301 at every other setting (750 valve steps
+# of MoPAC); its stages run from frozen d6ca054, whose mopac_core and mopac_ros are 7da484b's
+# (`git diff` empty) and whose study tool takes --seeds A:B, so the two lanes share gaiting's
+# three seeds: from 13:00 lane B pauses Hopper's sigma 0.2 (it resumes from its checkpoint after
+# them) for seeds 0 and 2, lane A takes seed 1 after the valve's sigma 0.2.
+UNCLIPPED_AT=/work/frozen/d6ca054
 unclipped_stage() { (cd "$UNCLIPPED_AT" && stage "$@" --algos "" \
-  --arm mpr_unclipped=mopac,mpr.mean_before_clip=True --seeds 3); }
+  --arm mpr_unclipped=mopac,mpr.mean_before_clip=True); }
 lane_a() {
   stage $VALVE --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 3
-  unclipped_stage $GAIT
-  unclipped_stage $VALVE
+  unclipped_stage $GAIT --seeds 1:2
+  unclipped_stage $VALVE --seeds 3
   stage $VALVE --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
   hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
   hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True --seeds 1
@@ -93,6 +96,8 @@ lane_a() {
   stage $VALVE --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5
 }
 lane_b() {
+  unclipped_stage $GAIT --seeds 0:1
+  unclipped_stage $GAIT --seeds 2:3
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 2
   hopper_stage $HOPPER --algos "" --arm mpr_k20=mopac,mpr.num_samples=20 --seeds 1
   hopper_stage $HOPPER --algos mbpo --seeds 2
