@@ -10,7 +10,9 @@ STUDY="nice -n 19 .venv/bin/python -m mopac_study tasks --eval-episodes 10 --sum
 hand() {
   $STUDY --tasks valve,knob,gaiting --algos mopac,mbpo,sac --arm mpr_off=mopac,mpr.enabled=False \
     --arm mbpo_r08=mbpo,real_ratio=0.8 --arm mpr_bf16=mopac,mpr.bf16=True \
-    --arm mpr_mean=mopac,mpr.mean_model=True --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 5 --steps valve=5000,knob=5000,gaiting=10000 \
+    --arm mpr_mean=mopac,mpr.mean_model=True --arm mpr_s02=mopac,mpr.noise_std=0.2 \
+    --arm mpr_unclipped=mopac,mpr.mean_before_clip=True \
+    --seeds 5 --steps valve=5000,knob=5000,gaiting=10000 \
     --set rollout_start_states=2000 --set updates_per_step=10 \
     --set mbpo:rollout_start_states=100000 "$@"
 }
