@@ -81,14 +81,15 @@ first_b() { stage $GAIT --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --se
 # of MoPAC); its stages run from frozen d6ca054, whose mopac_core and mopac_ros are 7da484b's
 # (`git diff` empty) and whose study tool takes --seeds A:B, so the two lanes share gaiting's
 # three seeds: from 13:00 lane B pauses Hopper's sigma 0.2 (it resumes from its checkpoint after
-# them) for seeds 0 and 2, lane A takes seed 1 after the valve's sigma 0.2.
+# them) for seeds 0 and 2, lane A takes seed 1 after the valve's sigma 0.2; then the valve's
+# mpr_unclipped, seeds 0-1 in lane A, seed 2 in lane B.
 UNCLIPPED_AT=/work/frozen/d6ca054
 unclipped_stage() { (cd "$UNCLIPPED_AT" && stage "$@" --algos "" \
   --arm mpr_unclipped=mopac,mpr.mean_before_clip=True); }
 lane_a() {
   stage $VALVE --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 3
   unclipped_stage $GAIT --seeds 1:2
-  unclipped_stage $VALVE --seeds 3
+  unclipped_stage $VALVE --seeds 0:2
   stage $VALVE --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
   hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
   hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True --seeds 1
@@ -98,6 +99,7 @@ lane_a() {
 lane_b() {
   unclipped_stage $GAIT --seeds 0:1
   unclipped_stage $GAIT --seeds 2:3
+  unclipped_stage $VALVE --seeds 2:3
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 2
   hopper_stage $HOPPER --algos "" --arm mpr_k20=mopac,mpr.num_samples=20 --seeds 1
   hopper_stage $HOPPER --algos mbpo --seeds 2
