@@ -46,6 +46,7 @@ import torch
 
 from mopac_core.mpr import discounted_return, optimised_sequence
 from mopac_core.trainer import load_agent
+from mopac_study.critic import at_bound
 
 
 class RealTask:
@@ -123,6 +124,10 @@ def main() -> None:
     parser.add_argument("--bf16", action="store_true",
                         help="MPR under bfloat16 autocast (mpr.bf16; default float32)")
     args = parser.parse_args()
+    unknown = set(args.replays.split(",")) - {"open", "feedback", "unclipped"}
+    if unknown:
+        parser.error(f"--replays: unknown {', '.join(sorted(unknown))} "
+                     "(open, feedback, unclipped)")
 
     agent, env_id = load_agent(args.run)
     cfg = agent.cfg
@@ -166,7 +171,7 @@ def main() -> None:
                     f"  {w.amax(-1).mean():5.3f}  {sample:6.3f}  {mpr:6.3f}"
                     f"  {mpr - sample:+10.3f}  {weighted - sample:+6.3f}  {mpr - weighted:+6.3f}"
                     f"  {mpr - pol:+10.3f}  {mpr - sampled:+6.3f}"
-                    f"  {(replayed.abs() > 0.95).float().mean():8.3f}")
+                    f"  {at_bound(replayed):8.3f}")
             if real:
                 mpr_real = real.discounted_return(start, args.horizon, gamma, value, act)
                 line += f"  {mpr_real:7.3f}  {mpr_real - sampled_real:+11.3f}"

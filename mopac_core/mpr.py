@@ -170,11 +170,10 @@ def optimised_sequence(model_env: ModelEnv, policy: TanhGaussianPolicy, value: V
         def replay(t: int, obs: torch.Tensor) -> torch.Tensor:
             return sequence[t]
     else:
-        if cfg.mean_before_clip:
-            a_mpr = torch.einsum("nk,tnka->tna", w, torch.stack(unclipped).float().view(
-                horizon, n, k, act_dim)).clamp(-1.0, 1.0)
-        else:
-            a_mpr = torch.einsum("nk,tnka->tna", w, executed.view(horizon, n, k, act_dim))
+        actions = torch.stack(unclipped).float() if cfg.mean_before_clip else executed
+        a_mpr = torch.einsum("nk,tnka->tna", w, actions.view(horizon, n, k, act_dim))
+        if cfg.mean_before_clip:  # the mean of in-bound actions needs no clip
+            a_mpr = a_mpr.clamp(-1.0, 1.0)
 
         def replay(t: int, obs: torch.Tensor) -> torch.Tensor:
             return a_mpr[t]
