@@ -12,6 +12,7 @@ hand() {
     --arm mbpo_r08=mbpo,real_ratio=0.8 --arm mpr_bf16=mopac,mpr.bf16=True \
     --arm mpr_mean=mopac,mpr.mean_model=True --arm mpr_s02=mopac,mpr.noise_std=0.2 \
     --arm mpr_unclipped=mopac,mpr.mean_before_clip=True \
+    --arm mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01 \
     --seeds 5 --steps valve=5000,knob=5000,gaiting=10000 \
     --set rollout_start_states=2000 --set updates_per_step=10 \
     --set mbpo:rollout_start_states=100000 "$@"

@@ -83,23 +83,32 @@ first_b() { stage $GAIT --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --se
 # three seeds: from 13:00 lane B pauses Hopper's sigma 0.2 (it resumes from its checkpoint after
 # them) for seeds 0 and 2, lane A takes seed 1 after the valve's sigma 0.2; then the valve's
 # mpr_unclipped, seeds 0-1 in lane A, seed 2 in lane B.
-UNCLIPPED_AT=/work/frozen/d6ca054
-unclipped_stage() { (cd "$UNCLIPPED_AT" && stage "$@" --algos "" \
-  --arm mpr_unclipped=mopac,mpr.mean_before_clip=True); }
+SPLIT_AT=/work/frozen/d6ca054  # its study tool takes --seeds A:B
+split_stage() { (cd "$SPLIT_AT" && stage "$@"); }
+# From 2026-12-24 15:20 UTC the arm `mpr_opt` (`mpr.mean_model=True` with `mpr.temperature=0.01`)
+# on both hand tasks, 3 seeds each: the one setting of Alg. 2 under which a_MPR beat the policy's
+# own samples in the model on all four final checkpoints swept (`bench/mpr_sweep.py`, study.md,
+# "What MPR stores on gaiting"), so it asks whether MPR that optimises helps gaiting, where the
+# paper's MPR hurts, and the valve. From frozen d6ca054 (trains as cd29301 does at the other
+# settings), ahead of Hopper's second ablation: a gaiting run is ~30 min of a core, a Hopper run
+# 2-2.5 h, and gaiting is where MPR's effect is measurable. Lane A: gaiting seeds 0-1, then the
+# valve's; lane B, after Hopper's sigma 0.2 seed 0 (763c504's tool takes no --seeds A:B, so its
+# seed 1 is the later stage), seed 2 of each.
+# Done and left out since 12:05: the valve's sigma 0.2 and mpr_unclipped, gaiting's mpr_unclipped.
+opt_stage() { split_stage "$@" --algos "" --arm mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01; }
 lane_a() {
-  stage $VALVE --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 3
-  unclipped_stage $GAIT --seeds 1:2
-  unclipped_stage $VALVE --seeds 0:2
   stage $VALVE --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
+  opt_stage $GAIT --seeds 0:2
+  opt_stage $VALVE --seeds 0:2
   hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
   hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True --seeds 1
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
   stage $VALVE --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5
 }
 lane_b() {
-  unclipped_stage $GAIT --seeds 0:1
-  unclipped_stage $GAIT --seeds 2:3
-  unclipped_stage $VALVE --seeds 2:3
+  hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
+  opt_stage $GAIT --seeds 2:3
+  opt_stage $VALVE --seeds 2:3
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 2
   hopper_stage $HOPPER --algos "" --arm mpr_k20=mopac,mpr.num_samples=20 --seeds 1
   hopper_stage $HOPPER --algos mbpo --seeds 2

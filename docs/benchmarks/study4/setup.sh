@@ -5,7 +5,7 @@
 # Run from the main checkout after `make install`: docs/benchmarks/study4/setup.sh
 set -eu
 cd /work/main
-for FREEZE in cd29301 763c504; do  # the hand stages' freeze, the Hopper stages' (run.sh)
+for FREEZE in cd29301 763c504 d6ca054; do  # the freezes the stages of run.sh run from
   [ -d /work/frozen/$FREEZE ] || git worktree add --detach /work/frozen/$FREEZE $FREEZE
 done
 mkdir -p /work/study4/runs
