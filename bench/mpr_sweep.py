@@ -20,16 +20,20 @@ which lambda should be set, and the largest weight (1/K = uniform, 1 = argmax). 
 run's checkpoint works too (MPR is switched on for the sweep). MPR runs in float32 whatever the
 run trained with, unless --bf16.
 
---real replays the same sequences in the real MuJoCo task from the same start states (the
-simulator's state set from the observation: tasks whose observation is qpos without its first
-coordinate, then qvel, as Hopper, Walker2d and HalfCheetah by default; Hopper's observation
-clips the velocities to +-10, so a rare start state is set with a clipped velocity), with the
+--real replays the same sequences in the real MuJoCo task from the same start states, with the
 value terminal at the real end state: `real` is a_MPR's return there, `real-policy` its lead over
-the policy's own samples there. It says whether what MPR selects is better for real or only in
-the model.
+the policy's own samples there (with the half-width of its 95 % interval over the start
+states, paired by start state). It says whether what MPR selects is better for real or only in
+the model. From D_env's start states (the default) the simulator's state is set from the
+observation: tasks whose observation is qpos without its first coordinate, then qvel, as Hopper,
+Walker2d and HalfCheetah by default (Hopper's observation clips the velocities to +-10, so a rare
+start state is set with a clipped velocity). The hand tasks' state (contacts, the task's memory,
+randomised parameters) is not in the observation: with --start visited the start states are the
+ones the checkpoint's policy visits (its samples a ~ pi(s), fresh episodes from reset(--seed)),
+each kept whole, so every sequence replayed from one also meets the same sensor noise.
 
 Run: nice -n 10 .venv/bin/python bench/mpr_sweep.py RUN_DIR [--start-states 1000] [--horizon 5]
-     [--real]
+     [--real] [--start visited]
 """
 
 from __future__ import annotations
@@ -40,60 +44,87 @@ import itertools
 import math
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 import torch
 
+from mopac_core.envs import env_state, make_env, restore_env_state
 from mopac_core.mpr import discounted_return, optimised_sequence
 from mopac_core.trainer import load_agent
 from mopac_study.critic import at_bound
 
 
 class RealTask:
-    """The Gymnasium MuJoCo task itself, stepped from model start states: each row's full
-    physics state is kept between steps, so a batch of rows advances in lockstep."""
+    """The Gymnasium MuJoCo task itself, stepped from model start states: each row's whole env
+    state (`mopac_core.envs.env_state`: physics, RNG, the task's memory) is kept between steps,
+    so a batch of rows advances in lockstep and every sequence replayed from one row meets the
+    same sensor noise and randomised parameters."""
 
-    def __init__(self, env_id: str, obs_dim: int):
-        self.env = gym.make(env_id).unwrapped
-        self.env.reset(seed=0)
-        self.nq = self.env.model.nq
-        if obs_dim != self.nq - 1 + self.env.model.nv:
+    def __init__(self, env: gym.Env, states: list[dict]):
+        self.env, self.states = env, states
+
+    @classmethod
+    def from_observations(cls, env_id: str, start: torch.Tensor) -> RealTask:
+        """Rows set from observations [N, o] that are qpos without its first coordinate, then
+        qvel (Hopper, Walker2d, HalfCheetah)."""
+        env = make_env(env_id)
+        env.reset(seed=0)
+        base = env.unwrapped
+        nq = base.model.nq
+        if start.shape[1] != nq - 1 + base.model.nv or not hasattr(base, "set_state"):
             raise SystemExit(f"--real: {env_id}'s observation is not qpos[1:] + qvel, so its "
-                             "state cannot be set from an observation")
-        self.spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        self.size = mujoco.mj_stateSize(self.env.model, self.spec)
+                             "state cannot be set from an observation: use --start visited")
+        states = []
+        for o in start.double().numpy():
+            base.set_state(np.concatenate([[0.0], o[:nq - 1]]), o[nq - 1:])
+            states.append(env_state(env))
+        return cls(env, states)
+
+    @classmethod
+    @torch.no_grad()
+    def visited(cls, env_id: str, policy, n: int, seed: int) -> tuple[RealTask, torch.Tensor]:
+        """The first n states the policy's samples a ~ pi(s) visit in the task from
+        reset(seed) on (a new episode after each end), and their observations [n, o]."""
+        env = make_env(env_id)
+        obs, _ = env.reset(seed=seed)
+        states, start = [], []
+        while len(states) < n:
+            states.append(env_state(env))
+            start.append(obs)
+            act = policy(torch.as_tensor(obs, dtype=torch.float32)[None], False)[0][0]
+            obs, _, terminated, truncated, _ = env.step(act.double().numpy())
+            if terminated or truncated:
+                obs, _ = env.reset()
+        return cls(env, states), torch.as_tensor(np.array(start), dtype=torch.float32)
 
     @torch.no_grad()
     def discounted_return(self, start: torch.Tensor, horizon: int, gamma: float, value,
-                          act_fn) -> float:
-        """Mean over start states [N, o] of sum_t gamma^t r_t + gamma^H V(s_H) (no reward or
+                          act_fn) -> torch.Tensor:
+        """Per row (start states [N, o]) sum_t gamma^t r_t + gamma^H V(s_H) [N] (no reward or
         value after a termination), with act_fn(t, obs [N, o]) -> [N, a] acting on the real
         states."""
-        m, d = self.env.model, self.env.data
-        states = np.zeros((len(start), self.size))
-        for i, o in enumerate(start.double().numpy()):
-            self.env.set_state(np.concatenate([[0.0], o[:self.nq - 1]]), o[self.nq - 1:])
-            mujoco.mj_getState(m, d, states[i], self.spec)
+        states = list(self.states)
         obs, ret = start.clone(), torch.zeros(len(start))
         alive, discount = torch.ones(len(start), dtype=torch.bool), 1.0
         for t in range(horizon):
             act = act_fn(t, obs).double().numpy()
             for i in alive.nonzero().flatten().tolist():
-                mujoco.mj_setState(m, d, states[i], self.spec)
+                restore_env_state(self.env, states[i])
                 o, r, terminated, _, _ = self.env.step(act[i])
-                mujoco.mj_getState(m, d, states[i], self.spec)
+                states[i] = env_state(self.env)
                 obs[i] = torch.as_tensor(o, dtype=torch.float32)
                 ret[i] += discount * r
                 alive[i] = not terminated
             discount *= gamma
-        return float((ret + discount * alive * value(obs)).mean())
+        return ret + discount * alive * value(obs)
 
 
 @torch.no_grad()
 def policy_return(model_env, policy, value, start, horizon, gamma, mean_model: bool,
-                  deterministic: bool, real: RealTask | None) -> tuple[float, float]:
+                  deterministic: bool, real: RealTask | None
+                  ) -> tuple[float, torch.Tensor | None]:
     """Mean return of the policy's own closed-loop rollout, its deterministic action or its
-    samples a ~ pi(s) (what MPR-off stores), in the model and (with `real`) in the task."""
+    samples a ~ pi(s) (what MPR-off stores): the mean in the model and (with `real`) the
+    return of each start state [N] in the task."""
     def act(t: int, obs: torch.Tensor) -> torch.Tensor:
         return policy(obs, deterministic)[0]
 
@@ -101,7 +132,7 @@ def policy_return(model_env, policy, value, start, horizon, gamma, mean_model: b
     ret, _, _ = discounted_return(model_env, start, members, horizon, gamma, value, act,
                                   mean_model)
     return float(ret.mean()), (real.discounted_return(start, horizon, gamma, value, act)
-                               if real else math.nan)
+                               if real else None)
 
 
 def main() -> None:
@@ -121,6 +152,11 @@ def main() -> None:
                         "unclipped (mpr.mean_before_clip)")
     parser.add_argument("--real", action="store_true",
                         help="also replay every sequence in the real MuJoCo task")
+    parser.add_argument("--start", choices=("buffer", "visited"), default="buffer",
+                        help="start states drawn from D_env (default), or the states the "
+                        "checkpoint's policy visits in the task from reset(--seed) on (the only "
+                        "way --real can start the hand tasks, whose state is not in the "
+                        "observation)")
     parser.add_argument("--bf16", action="store_true",
                         help="MPR under bfloat16 autocast (mpr.bf16; default float32)")
     args = parser.parse_args()
@@ -132,13 +168,19 @@ def main() -> None:
     agent, env_id = load_agent(args.run)
     cfg = agent.cfg
     torch.manual_seed(args.seed)
-    start = agent.env_buffer.sample(args.start_states, np.random.default_rng(args.seed)).obs
     gamma, policy, value = cfg.sac.gamma, agent.sac.policy, agent.sac.terminal_value
+    visited = None
+    if args.start == "visited":
+        visited, start = RealTask.visited(env_id, policy, args.start_states, args.seed)
+        origin = "visited by the policy"
+    else:
+        start = agent.env_buffer.sample(args.start_states, np.random.default_rng(args.seed)).obs
+        origin = "of D_env"
+    real = (visited or RealTask.from_observations(env_id, start)) if args.real else None
     print(f"{args.run}: {env_id}, {agent.env_steps} env steps, horizon {args.horizon}, "
-          f"{args.start_states} start states, K {cfg.mpr.num_samples}, MPR in "
+          f"{args.start_states} start states ({origin}), K {cfg.mpr.num_samples}, MPR in "
           f"{'bfloat16' if args.bf16 else 'float32'}")
     model_env = agent.model_env
-    real = RealTask(env_id, start.shape[1]) if args.real else None
     for label, mean_model in (("sampled model", False), ("mean model", True)):
         torch.manual_seed(args.seed)
         pol, pol_real = policy_return(model_env, policy, value, start, args.horizon, gamma,
@@ -148,10 +190,11 @@ def main() -> None:
                                               gamma, mean_model, False, real)
         print(f"\n{label}: deterministic policy return {pol:.3f}, the policy's samples "
               f"(MPR-off's rollout) {sampled:.3f}"
-              + (f"; in the real task {pol_real:.3f} and {sampled_real:.3f}" if real else ""))
+              + (f"; in the real task {pol_real.mean():.3f} and {sampled_real.mean():.3f}"
+                 if real else ""))
         print("  replay    sigma  lambda  spread(R)  w_max  sample    mpr   mpr-sample"
               "    gain  replay  mpr-policy   own  at_bound"
-              + ("     real  real-policy" if real else ""))
+              + ("     real  real-policy (95 % CI, paired)" if real else ""))
         for replay, sigma, lam in itertools.product(args.replays.split(","),
                                                     map(float, args.noise.split(",")),
                                                     map(float, args.temperatures.split(","))):
@@ -174,7 +217,9 @@ def main() -> None:
                     f"  {at_bound(replayed):8.3f}")
             if real:
                 mpr_real = real.discounted_return(start, args.horizon, gamma, value, act)
-                line += f"  {mpr_real:7.3f}  {mpr_real - sampled_real:+11.3f}"
+                lead = mpr_real - sampled_real
+                half = 1.96 * float(lead.std()) / math.sqrt(len(lead))
+                line += f"  {mpr_real.mean():7.3f}  {lead.mean():+11.3f} +- {half:.3f}"
             print(line)
 
 
