@@ -95,11 +95,24 @@ split_stage() { (cd "$SPLIT_AT" && stage "$@"); }
 # valve's; lane B, after Hopper's sigma 0.2 seed 0 (763c504's tool takes no --seeds A:B, so its
 # seed 1 is the later stage), seed 2 of each.
 # Done and left out since 12:05: the valve's sigma 0.2 and mpr_unclipped, gaiting's mpr_unclipped.
-opt_stage() { split_stage "$@" --algos "" --arm mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01; }
+# Then two arms on the valve, the task MPR helps, 3 seeds each: `mpr_feedback` (`mpr.feedback`: the
+# weighted deviations replayed around the policy at the replay's own states, closed loop, where
+# Alg. 2 replays a_MPR open loop) and `mpr_k1` (`mpr.num_samples=1`: one noisy sample, its actions
+# replayed open loop, no weighted mean). In the real task (bench/mpr_sweep.py --real --start
+# visited, 2026-12-24 15:21) the paper's a_MPR earns less than the policy's own samples on both hand
+# tasks, so what MPR gives the valve is not better sequences; these arms ask whether it is the
+# open-loop replay (actions away from the policy's at the states they are stored with) or the
+# noise without the averaging.
+split_arm() { local arm=$1; shift; split_stage "$@" --algos "" --arm "$arm"; }
+OPT=mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01
+FEEDBACK=mpr_feedback=mopac,mpr.feedback=True
+K1=mpr_k1=mopac,mpr.num_samples=1
 lane_a() {
   stage $VALVE --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
-  opt_stage $GAIT --seeds 0:2
-  opt_stage $VALVE --seeds 0:2
+  split_arm $OPT $GAIT --seeds 0:2
+  split_arm $OPT $VALVE --seeds 0:2
+  split_arm $FEEDBACK $VALVE --seeds 0:2
+  split_arm $K1 $VALVE --seeds 0:1
   hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
   hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True --seeds 1
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
@@ -107,8 +120,10 @@ lane_a() {
 }
 lane_b() {
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
-  opt_stage $GAIT --seeds 2:3
-  opt_stage $VALVE --seeds 2:3
+  split_arm $OPT $GAIT --seeds 2:3
+  split_arm $OPT $VALVE --seeds 2:3
+  split_arm $FEEDBACK $VALVE --seeds 2:3
+  split_arm $K1 $VALVE --seeds 1:3
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 2
   hopper_stage $HOPPER --algos "" --arm mpr_k20=mopac,mpr.num_samples=20 --seeds 1
   hopper_stage $HOPPER --algos mbpo --seeds 2
