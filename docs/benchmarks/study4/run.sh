@@ -103,6 +103,8 @@ split_stage() { (cd "$SPLIT_AT" && stage "$@"); }
 # tasks, so what MPR gives the valve is not better sequences; these arms ask whether it is the
 # open-loop replay (actions away from the policy's at the states they are stored with) or the
 # noise without the averaging.
+# Then the valve's MoPAC and MPR-off seeds 5-7: the study's one measured gain of MPR (+1.91 rad,
+# 95 % interval [0.01, 3.81] over 5 seeds) rests on an interval that barely excludes zero.
 split_arm() { local arm=$1; shift; split_stage "$@" --algos "" --arm "$arm"; }
 OPT=mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01
 FEEDBACK=mpr_feedback=mopac,mpr.feedback=True
@@ -113,6 +115,7 @@ lane_a() {
   split_arm $OPT $VALVE --seeds 0:2
   split_arm $FEEDBACK $VALVE --seeds 0:2
   split_arm $K1 $VALVE --seeds 0:1
+  split_stage $VALVE --algos mopac $OFF --seeds 5:7
   hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
   hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True --seeds 1
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
@@ -124,6 +127,7 @@ lane_b() {
   split_arm $OPT $VALVE --seeds 2:3
   split_arm $FEEDBACK $VALVE --seeds 2:3
   split_arm $K1 $VALVE --seeds 1:3
+  split_stage $VALVE --algos mopac $OFF --seeds 7:8
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 2
   hopper_stage $HOPPER --algos "" --arm mpr_k20=mopac,mpr.num_samples=20 --seeds 1
   hopper_stage $HOPPER --algos mbpo --seeds 2
