@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
-import math
 
 import gymnasium as gym
 import numpy as np
@@ -51,6 +50,7 @@ from mopac_core.envs import env_state, make_env, restore_env_state
 from mopac_core.mpr import discounted_return, optimised_sequence
 from mopac_core.trainer import load_agent
 from mopac_study.critic import at_bound
+from mopac_study.study import ci95
 
 
 class RealTask:
@@ -176,7 +176,9 @@ def main() -> None:
     else:
         start = agent.env_buffer.sample(args.start_states, np.random.default_rng(args.seed)).obs
         origin = "of D_env"
-    real = (visited or RealTask.from_observations(env_id, start)) if args.real else None
+    real = None
+    if args.real:
+        real = visited if visited is not None else RealTask.from_observations(env_id, start)
     print(f"{args.run}: {env_id}, {agent.env_steps} env steps, horizon {args.horizon}, "
           f"{args.start_states} start states ({origin}), K {cfg.mpr.num_samples}, MPR in "
           f"{'bfloat16' if args.bf16 else 'float32'}")
@@ -217,9 +219,8 @@ def main() -> None:
                     f"  {at_bound(replayed):8.3f}")
             if real:
                 mpr_real = real.discounted_return(start, args.horizon, gamma, value, act)
-                lead = mpr_real - sampled_real
-                half = 1.96 * float(lead.std()) / math.sqrt(len(lead))
-                line += f"  {mpr_real.mean():7.3f}  {lead.mean():+11.3f} +- {half:.3f}"
+                lead, half = ci95((mpr_real - sampled_real).tolist())
+                line += f"  {mpr_real.mean():7.3f}  {lead:+11.3f} +- {half:.3f}"
             print(line)
 
 

@@ -172,7 +172,7 @@ def optimised_sequence(model_env: ModelEnv, policy: TanhGaussianPolicy, value: V
     else:
         actions = torch.stack(unclipped).float() if cfg.mean_before_clip else executed
         a_mpr = torch.einsum("nk,tnka->tna", w, actions.view(horizon, n, k, act_dim))
-        if cfg.mean_before_clip:  # the mean of in-bound actions needs no clip
+        if cfg.mean_before_clip:  # executed actions are in bounds, so is their mean
             a_mpr = a_mpr.clamp(-1.0, 1.0)
 
         def replay(t: int, obs: torch.Tensor) -> torch.Tensor:
