@@ -21,10 +21,11 @@ def import_env_module(env_id: str) -> None:
             entry.load()
 
 
-def make_env(env_id: str) -> gym.Env:
-    """gym.make(env_id) with Box actions rescaled to [-1, 1] (agents always act in [-1, 1])."""
+def make_env(env_id: str, max_episode_steps: int | None = None) -> gym.Env:
+    """gym.make(env_id) with Box actions rescaled to [-1, 1] (agents always act in [-1, 1]);
+    `max_episode_steps` replaces the id's time limit (None: the registered one)."""
     import_env_module(env_id)
-    env = gym.make(env_id)
+    env = gym.make(env_id, max_episode_steps=max_episode_steps)
     space = env.action_space
     if not isinstance(space, gym.spaces.Box):
         raise ValueError(f"{env_id}: only continuous (Box) action spaces are supported")

@@ -5,13 +5,16 @@ the current policy's, and how far the next states lie from any state the environ
 
     python -m mopac_study critic runs/study/valve/mbpo/seed0 runs/study/valve/sac/seed0
     python -m mopac_study critic RUN/checkpoint_2500.pt   (a snapshot: --snapshot-every)
+    python -m mopac_study critic --value RUN...   (and Q against the returns it estimates)
 
 A critic bootstraps its target at next states s'. Real s' are states the env produced and also
 appear as training states; model-predicted s' can lie where no real state is (`s'_distance`),
 and there Q is extrapolation. When most of a batch comes from D_model that extrapolation can
 carry Q far above any return the rewards allow (`q` against `reward_scale`), the policy then
 follows the critic's error, and the temperature rises to hold the entropy target against a
-critic that is steep in the action (`q_action_spread`).
+critic that is steep in the action (`q_action_spread`). `--value` scores Q where it matters, at
+the states and actions of the policy in the real task, against the soft returns that follow
+(`value_error`): above them the critic overestimates.
 """
 
 from __future__ import annotations
@@ -29,6 +32,10 @@ ACTIONS = 32
 """random actions per state for the action spread of Q"""
 SPREAD_STATES = 512
 """states the action spread is measured at"""
+VALUE_EPISODES = 10
+"""episodes of the policy in the real task against which its critic is scored"""
+VALUE_TAIL = 500
+"""steps each of them runs past the time limit (gamma^500 = 0.007 at gamma 0.99)"""
 
 
 def nearest_distance(points: torch.Tensor, reference: torch.Tensor, scale: torch.Tensor
@@ -124,15 +131,75 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
     return rows
 
 
+def soft_returns(rew: np.ndarray, logp: np.ndarray, done: np.ndarray, gamma: float,
+                 alpha: float) -> np.ndarray:
+    """[T] what SAC's Q(s_t, a_t) estimates, from one trajectory's rewards `rew` [T], the
+    log-probabilities log pi(a_t|s_t) [T] of its actions and `done` [T] (1 on a terminal step):
+    G_t = r_t + gamma (1 - d_t) (G_{t+1} - alpha log pi(a_{t+1}|s_{t+1})), G_T = 0 (a truncated
+    trajectory: G_t is then short by gamma^(T - t) times a return)."""
+    out, after = np.zeros(len(rew)), 0.0
+    for t in reversed(range(len(rew))):
+        out[t] = rew[t] + gamma * (1.0 - done[t]) * after
+        after = out[t] - alpha * logp[t]
+    return out
+
+
+def value_error(run: str | Path, episodes: int = VALUE_EPISODES, tail: int = VALUE_TAIL,
+                seed: int = 0) -> dict[str, float | str]:
+    """The critic against what it estimates, in the real task: `episodes` episodes of the
+    policy's samples a ~ pi(s) from reset(seed + i), each run `tail` steps past the task's time
+    limit (the critic bootstraps at a time limit, so its Q is the value of going on), and at
+    every step before the time limit min_j Q_j(s_t, a_t) against the soft return G_t that
+    follows (`soft_returns`). Returns `states`, the run's `alpha`, `q` and `soft_return` (means),
+    `q_error` (mean Q - G) with `q_error_ci` (the half width of its 95 % interval over the
+    episodes' means), `relative_error` and `error_std` (the mean and standard deviation of Q - G
+    over mean |G|: REDQ's normalised bias and its spread)."""
+    from mopac_core.envs import make_env
+    from mopac_core.trainer import load_agent
+    from mopac_study.study import ci95
+
+    agent, env_id = load_agent(run)
+    sac = agent.sac
+    limit = make_env(env_id).spec.max_episode_steps
+    env = make_env(env_id, max_episode_steps=limit + tail)
+    q, ret, per_episode = [], [], []
+    with torch.no_grad(), torch.random.fork_rng():
+        torch.manual_seed(seed)
+        for episode in range(episodes):
+            obs, _ = env.reset(seed=seed + episode)
+            steps, done = [], False
+            while not done:
+                o = torch.as_tensor(obs, dtype=torch.float32)[None]
+                act, logp = sac.policy(o)
+                obs, rew, terminated, truncated, _ = env.step(act[0].numpy())
+                steps.append((float(sac.q(o, act).min(0).values), rew, float(logp), terminated))
+                done = terminated or truncated
+            qs, rew, logps, ends = map(np.asarray, zip(*steps))
+            g = soft_returns(rew, logps, ends.astype(float), sac.cfg.gamma, sac.alpha)
+            q, ret = q + list(qs[:limit]), ret + list(g[:limit])
+            per_episode.append(float((qs[:limit] - g[:limit]).mean()))
+    error, scale = np.asarray(q) - np.asarray(ret), float(np.abs(ret).mean())
+    return {"run": str(run), "states": float(len(q)), "alpha": sac.alpha,
+            "q": float(np.mean(q)), "soft_return": float(np.mean(ret)),
+            "q_error": float(error.mean()), "q_error_ci": ci95(per_episode)[1],
+            "relative_error": float(error.mean()) / scale,
+            "error_std": float(error.std()) / scale}
+
+
 COLUMNS = ("buffer", "size", "alpha", "real_ratio", "reward_mean", "reward_std", "reward_scale",
            "top_rewards", "q", "q_next_minus_q", "q_action_spread", "action_offset", "at_bound",
            "terminal", "entropy", "s'_distance", "s'_outside")
 
 
-def table(rows: Sequence[dict[str, float | str]]) -> str:
-    """The rows as a Markdown table, one line per run and buffer."""
-    lines = ["| run | " + " | ".join(COLUMNS) + " |", "|" + "---|" * (len(COLUMNS) + 1)]
+VALUE_COLUMNS = ("states", "alpha", "q", "soft_return", "q_error", "q_error_ci", "relative_error",
+                 "error_std")
+
+
+def table(rows: Sequence[dict[str, float | str]], columns: Sequence[str] = COLUMNS) -> str:
+    """The rows (of `diagnose`, or of `value_error` with VALUE_COLUMNS) as a Markdown table, one
+    line per row."""
+    lines = ["| run | " + " | ".join(columns) + " |", "|" + "---|" * (len(columns) + 1)]
     for r in rows:
-        cells = [f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]) for c in COLUMNS]
+        cells = [f"{r[c]:.3f}" if isinstance(r[c], float) else str(r[c]) for c in columns]
         lines.append(f"| {r['run']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -736,6 +736,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 "it learned from (from its checkpoint)")
     critic_cmd.add_argument("runs", nargs="+", metavar="RUN",
                             help="run folders, or checkpoint files (snapshots)")
+    critic_cmd.add_argument("--value", action="store_true",
+                            help="also the critic against the soft returns its policy earns in "
+                            "the real task (a few episodes, each run past its time limit)")
     args = parser.parse_args(argv)
     if args.command == "tasks" and args.address is not None and args.backend != "ray":
         tasks.error("--address is a Ray cluster's address: it needs --backend ray")
@@ -753,6 +756,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         try:
             print(critic.table([row for run in args.runs for row in critic.diagnose(run)]))
+            if args.value:
+                print("\n" + critic.table([critic.value_error(run) for run in args.runs],
+                                           critic.VALUE_COLUMNS))
         except CheckpointError as err:
             raise SystemExit(f"mopac_study critic: {err}") from None
         return 0

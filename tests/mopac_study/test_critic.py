@@ -5,6 +5,7 @@ refused in one line."""
 import subprocess
 import sys
 
+import numpy as np
 import torch
 
 from mopac_study import critic
@@ -56,6 +57,17 @@ def test_top_rewards_is_the_share_above_the_real_90th_percentile():
     assert critic.top_rewards(torch.tensor([0.0, 89.0, 90.0, 99.0]), real) == 0.5
 
 
+def test_soft_returns_are_what_sacs_q_estimates():
+    rew, logp = np.ones(3), np.full(3, 0.5)
+    # G2 = 1, G1 = 1 + 0.5 (G2 - 0.2 * 0.5), G0 = 1 + 0.5 (G1 - 0.1)
+    g = critic.soft_returns(rew, logp, np.array([0.0, 0.0, 1.0]), gamma=0.5, alpha=0.2)
+    assert np.allclose(g, [1.675, 1.45, 1.0])
+    # nothing is bootstrapped across a terminal step; without the entropy term, discounted returns
+    g = critic.soft_returns(rew, logp, np.array([0.0, 1.0, 0.0]), gamma=0.5, alpha=0.2)
+    assert np.allclose(g, [1.45, 1.0, 1.0])
+    assert np.allclose(critic.soft_returns(rew, logp, np.zeros(3), 0.5, 0.0), [1.75, 1.5, 1.0])
+
+
 def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
     mbpo, sac = tmp_path / "mbpo", tmp_path / "sac"
     _train(mbpo, "mbpo", "--snapshot-every", "100")
@@ -92,6 +104,18 @@ def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
                          capture_output=True, text=True, timeout=300, check=True).stdout
     assert out.splitlines()[0].startswith("| run | buffer | size | alpha |")
     assert f"| {mbpo} | D_model |" in out
+
+    # the critic against the soft returns of its policy in the task: InvertedPendulum-v5's
+    # policies after 150 steps drop the pole within the time limit, so every step counts
+    value = critic.value_error(sac, episodes=3, tail=10)
+    assert value == critic.value_error(sac, episodes=3, tail=10)
+    assert 3 <= value["states"] < 3000 and 0.0 < value["soft_return"] < 100.0
+    assert abs(value["q_error"] - (value["q"] - value["soft_return"])) < 1e-6
+    assert value["q_error_ci"] > 0.0 and value["error_std"] > 0.0
+    assert abs(value["relative_error"] * value["soft_return"] - value["q_error"]) < 1e-6
+    out = subprocess.run([sys.executable, "-m", "mopac_study", "critic", "--value", str(sac)],
+                         capture_output=True, text=True, timeout=300, check=True).stdout
+    assert "| run | states | alpha | q | soft_return | q_error |" in out
 
     missing = subprocess.run([sys.executable, "-m", "mopac_study", "critic", str(tmp_path)],
                              capture_output=True, text=True, timeout=300)
