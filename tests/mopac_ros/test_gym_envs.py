@@ -172,7 +172,7 @@ def test_checkpointed_env_state_continues_an_episode_exactly(env_id, monkeypatch
     from mopac_core import envs as core_envs
 
     make = gym.make
-    monkeypatch.setattr(core_envs.gym, "make", lambda env_id: make(env_id, **NOISY))
+    monkeypatch.setattr(core_envs.gym, "make", lambda env_id, **kw: make(env_id, **NOISY, **kw))
     first = core_envs.make_env(env_id)
     first.reset(seed=5)
     actions = np.random.default_rng(5).uniform(-1, 1, (50, 4))
