@@ -113,12 +113,14 @@ split_stage() { (cd "$SPLIT_AT" && stage "$@"); }
 # mu(s_t) plus the sample's deviation from its own mean action), 3 seeds, after the valve's seeds
 # 5-7 and before Hopper: against `mpr_k1` it changes the loop alone at equal noise, against
 # MPR-off it adds the sigma 0.5 noise alone (both closed loop), so whether the valve's gain is the
-# open loop or the wider actions it stores (`action_offset`) can be told apart.
+# open loop or the wider actions it stores (`action_offset`) can be told apart. Withdrawn at 19:30
+# before it ran: `mpr_k1` (open loop, one sample) ended at MPR-off's level too (8.77 against 8.31 on
+# the same seeds), so neither half of the open-loop mean keeps the gain, and the valve's seeds 5-7
+# come first: whether the gain stands at 8 seeds decides whether its cause is worth more runs.
 split_arm() { local arm=$1; shift; split_stage "$@" --algos "" --arm "$arm"; }
 OPT=mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01
 FEEDBACK=mpr_feedback=mopac,mpr.feedback=True
 K1=mpr_k1=mopac,mpr.num_samples=1
-K1FB=mpr_k1_feedback=mopac,mpr.num_samples=1,mpr.feedback=True
 lane_a() {
   stage $VALVE --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
   split_arm $OPT $GAIT --seeds 0:2
@@ -128,7 +130,6 @@ lane_a() {
   split_arm $FEEDBACK $GAIT --seeds 0:1
   split_stage $VALVE --algos mopac $OFF --seeds 5:7
   split_stage $VALVE --algos mopac $OFF --seeds 7:8
-  split_arm $K1FB $VALVE --seeds 0:2
   hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
   hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True --seeds 1
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
@@ -141,7 +142,6 @@ lane_b() {
   split_arm $FEEDBACK $VALVE --seeds 2:3
   split_arm $K1 $VALVE --seeds 1:3
   split_arm $FEEDBACK $GAIT --seeds 1:3
-  split_arm $K1FB $VALVE --seeds 2:3
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 2
   hopper_stage $HOPPER --algos "" --arm mpr_k20=mopac,mpr.num_samples=20 --seeds 1
   hopper_stage $HOPPER --algos mbpo --seeds 2
