@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import os
 
@@ -11,10 +12,14 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-# Concurrent pytest runs on one machine start at different offsets, and so do the workers of one
-# run (pytest-xdist's `-n`: gw0, gw1, ... 97 ids apart); each test takes the next id.
+# Concurrent pytest runs on one machine start at different offsets (ROS_DOMAIN_ID, else one drawn
+# per run), and the workers of one run (pytest-xdist's `-n`: gw0, gw1, ...) 97 ids apart from the
+# same offset, so their ids never meet; each test takes the next id. (Drawn per worker, as before,
+# two workers' ids could meet: a test then saw another test's graph.)
 _WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
-_BASE = (int(os.environ.get("ROS_DOMAIN_ID", "0")) or 1 + (os.getpid() * 37) % 200) + 97 * _WORKER
+_RUN = os.environ.get("PYTEST_XDIST_TESTRUNUID") or str(os.getpid())
+_BASE = (int(os.environ.get("ROS_DOMAIN_ID", "0"))
+         or 1 + int(hashlib.sha256(_RUN.encode()).hexdigest(), 16) % 200) + 97 * _WORKER
 _IDS = itertools.count()
 
 
