@@ -154,34 +154,40 @@ def value_error(run: str | Path, episodes: int = VALUE_EPISODES, tail: int = VAL
     `q_error` (mean Q - G) with `q_error_ci` (the half width of its 95 % interval over the
     episodes' means), `relative_error` and `error_std` (the mean and standard deviation of Q - G
     over mean |G|: REDQ's normalised bias and its spread)."""
+    import gymnasium as gym
+
     from mopac_core.envs import make_env
     from mopac_core.trainer import load_agent
     from mopac_study.study import ci95
 
-    agent, env_id = load_agent(run)
+    agent, env_id = load_agent(run)  # (registers the task: its time limit is in the spec)
     sac = agent.sac
-    limit = make_env(env_id).spec.max_episode_steps
+    limit = gym.spec(env_id).max_episode_steps
     env = make_env(env_id, max_episode_steps=limit + tail)
-    q, ret, per_episode = [], [], []
+    errors, returns = [], []
     with torch.no_grad(), torch.random.fork_rng():
         torch.manual_seed(seed)
         for episode in range(episodes):
             obs, _ = env.reset(seed=seed + episode)
-            steps, done = [], False
+            states, acts, rew, logp, ends, done = [], [], [], [], [], False
             while not done:
                 o = torch.as_tensor(obs, dtype=torch.float32)[None]
-                act, logp = sac.policy(o)
-                obs, rew, terminated, truncated, _ = env.step(act[0].numpy())
-                steps.append((float(sac.q(o, act).min(0).values), rew, float(logp), terminated))
+                act, log_prob = sac.policy(o)
+                obs, r, terminated, truncated, _ = env.step(act[0].numpy())
+                states.append(o), acts.append(act), rew.append(r)
+                logp.append(float(log_prob)), ends.append(float(terminated))
                 done = terminated or truncated
-            qs, rew, logps, ends = map(np.asarray, zip(*steps))
-            g = soft_returns(rew, logps, ends.astype(float), sac.cfg.gamma, sac.alpha)
-            q, ret = q + list(qs[:limit]), ret + list(g[:limit])
-            per_episode.append(float((qs[:limit] - g[:limit]).mean()))
-    error, scale = np.asarray(q) - np.asarray(ret), float(np.abs(ret).mean())
-    return {"run": str(run), "states": float(len(q)), "alpha": sac.alpha,
-            "q": float(np.mean(q)), "soft_return": float(np.mean(ret)),
-            "q_error": float(error.mean()), "q_error_ci": ci95(per_episode)[1],
+            q = sac.q(torch.cat(states[:limit]), torch.cat(acts[:limit])).min(0).values.numpy()
+            g = soft_returns(np.asarray(rew), np.asarray(logp), np.asarray(ends), sac.cfg.gamma,
+                             sac.alpha)[:limit]
+            errors.append(q - g)
+            returns.append(g)
+    env.close()
+    error, ret = np.concatenate(errors), np.concatenate(returns)
+    scale = float(np.abs(ret).mean())
+    return {"run": str(run), "states": float(len(error)), "alpha": sac.alpha,
+            "q": float((error + ret).mean()), "soft_return": float(ret.mean()),
+            "q_error": float(error.mean()), "q_error_ci": ci95([e.mean() for e in errors])[1],
             "relative_error": float(error.mean()) / scale,
             "error_std": float(error.std()) / scale}
 
