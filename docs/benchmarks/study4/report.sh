@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# study4's summary: final evaluations of the finished runs in /work/study4/runs (hand tasks) and
-# /work/study4/hopper (Hopper-v5 at its presets), their archive into the repo
-# (docs/benchmarks/study4, its hopper/ folder) with the load log, and the tables and curves built
-# again from that archive alone
+# study4's summary: final evaluations of the finished runs in /work/study4/runs (hand tasks),
+# /work/study4/hopper (Hopper-v5 at its presets) and /work/study4/horizon1 (gaiting at horizon 1),
+# their archive into the repo (docs/benchmarks/study4, its hopper/ and horizon1/ folders) with the
+# load log, and the tables and curves built again from that archive alone
 echo 19 > /proc/self/autogroup 2>/dev/null || true
 cd /work/main
 export MUJOCO_GL=egl OMP_NUM_THREADS=1
@@ -24,11 +24,18 @@ hopper() {
     --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 3 --steps 20000 --threshold Hopper-v5=1000 \
     --window Hopper-v5=10000:20000 "$@"
 }
+horizon1() {  # gaiting's MoPAC and MPR-off at a fixed horizon of 1 (the second ablation's horizon)
+  $STUDY --tasks gaiting --algos mopac --arm mpr_off=mopac,mpr.enabled=False --seeds 3 \
+    --steps 10000 --set rollout_start_states=2000 --set updates_per_step=10 \
+    --set mbpo:rollout_start_states=100000 --set "rollout_horizon=(1,1,1,1)" "$@"
+}
 hand --out /work/study4/runs --archive docs/benchmarks/study4
 [ -d /work/study4/hopper ] && hopper --out /work/study4/hopper --archive docs/benchmarks/study4/hopper
+[ -d /work/study4/horizon1 ] && horizon1 --out /work/study4/horizon1 --archive docs/benchmarks/study4/horizon1
 # the load beside the runs, one file per session's machine (every 5 minutes, by load.sh), named
 # by its first line's time (several machines came on one day; load_DAY.log: the first of a day)
 cp /work/study4/load.log "docs/benchmarks/study4/load_$(head -c 16 /work/study4/load.log | tr -d :).log"
 hand --out docs/benchmarks/study4
 [ -d docs/benchmarks/study4/hopper ] && hopper --out docs/benchmarks/study4/hopper
+[ -d docs/benchmarks/study4/horizon1 ] && horizon1 --out docs/benchmarks/study4/horizon1
 exit 0

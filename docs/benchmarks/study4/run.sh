@@ -117,6 +117,27 @@ split_stage() { (cd "$SPLIT_AT" && stage "$@"); }
 # before it ran: `mpr_k1` (open loop, one sample) ended at MPR-off's level too (8.77 against 8.31 on
 # the same seeds), so neither half of the open-loop mean keeps the gain, and the valve's seeds 5-7
 # come first: whether the gain stands at 8 seeds decides whether its cause is worth more runs.
+# From 2026-12-24 21:30 UTC `mpr_k1` on gaiting (3 seeds: lane B seeds 0-1, pausing Hopper's sigma
+# 0.2 seed 1 at its 6,000-step checkpoint, lane A seed 2 after the valve's seed 7), ahead of the
+# Hopper ablation: gaiting is the one task where MPR's effect is measured (-1.03 [-1.67, -0.39]),
+# and K is the one factor of the issue's list (temperature, K, sigma, horizon) not yet run there.
+# Against MoPAC it removes the weighted mean of K samples alone (one sample's actions replayed
+# open loop); against MPR-off it adds the sigma 0.5 noise and the open loop.
+# From 2026-12-24 21:50 UTC the third Hopper seed of MoPAC (lane A) and MPR-off (lane B) comes
+# before the one-seed Hopper arms: the two lines' seeds spread from ~400 to ~2,200 on the final
+# policies, so the paper-settings comparison (2 seeds, -899 [-9,926, 8,129]) needs seeds more than
+# the ablation needs one run per setting, which that spread would not resolve.
+# From 2026-12-24 22:15 UTC the horizon, the one factor of the issue's second-ablation list
+# (temperature, K, sigma, horizon) not yet run on any task: gaiting's MoPAC and MPR-off at a fixed
+# horizon of 1 (`rollout_horizon=(1,1,1,1)`, the preset's (0,10,2,5) otherwise), 3 seeds each
+# (lane A MoPAC, lane B MPR-off), after gaiting's mpr_k1 and before Hopper. At horizon 1 a_MPR is
+# the weighted mean of K clipped noisy first actions, one step, nothing replayed open loop: if
+# MoPAC is then level with MPR-off, MPR's harm on gaiting comes with its multi-step sequences; if
+# it stays behind, from the per-step averaging. The pair has a folder of its own
+# (/work/study4/horizon1: a setting every run of a folder's summary shares), so its summary
+# compares MoPAC with MPR-off at that horizon.
+h1_stage() { split_stage --tasks gaiting --steps 10000 $SETS --set "rollout_horizon=(1,1,1,1)" \
+  --out /work/study4/horizon1 --jobs 1 "$@"; }
 split_arm() { local arm=$1; shift; split_stage "$@" --algos "" --arm "$arm"; }
 OPT=mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01
 FEEDBACK=mpr_feedback=mopac,mpr.feedback=True
@@ -130,12 +151,17 @@ lane_a() {
   split_arm $FEEDBACK $GAIT --seeds 0:1
   split_stage $VALVE --algos mopac $OFF --seeds 5:7
   split_stage $VALVE --algos mopac $OFF --seeds 7:8
+  split_arm $K1 $GAIT --seeds 2:3
+  h1_stage --algos mopac --seeds 0:3
+  hopper_stage $HOPPER --algos mopac --seeds 3
   hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
   hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True --seeds 1
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
   stage $VALVE --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5
 }
 lane_b() {
+  split_arm $K1 $GAIT --seeds 0:2
+  h1_stage --algos "" $OFF --seeds 0:3
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
   split_arm $OPT $GAIT --seeds 2:3
   split_arm $OPT $VALVE --seeds 2:3
@@ -143,9 +169,9 @@ lane_b() {
   split_arm $K1 $VALVE --seeds 1:3
   split_arm $FEEDBACK $GAIT --seeds 1:3
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 2
+  hopper_stage $HOPPER --algos "" $OFF --seeds 3
   hopper_stage $HOPPER --algos "" --arm mpr_k20=mopac,mpr.num_samples=20 --seeds 1
   hopper_stage $HOPPER --algos mbpo --seeds 2
-  hopper_stage $HOPPER --algos mopac $OFF --seeds 3
 }
 # STEPS="lanes" ./run.sh skips the first step; LANES="b" restarts one lane alone
 for step in ${STEPS:-first lanes}; do

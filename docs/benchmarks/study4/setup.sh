@@ -10,9 +10,10 @@ for FREEZE in cd29301 763c504 d6ca054; do  # the freezes the stages of run.sh ru
 done
 mkdir -p /work/study4/runs
 cp docs/benchmarks/study4/{run.sh,report.sh,load.sh} /work/study4/
-# the hand runs' archive is study4/TASK/..., the Hopper runs' study4/hopper/Hopper-v5/...
+# the hand runs' archive is study4/TASK/..., the Hopper runs' study4/hopper/Hopper-v5/..., the
+# horizon-1 gaiting runs' study4/horizon1/gaiting/...
 (cd docs/benchmarks/study4 && find . -name eval_final.json -printf '%h\n') | while read -r run; do
-  case $run in ./superseded/*) continue ;; ./hopper/*) dest=/work/study4/$run ;;
+  case $run in ./superseded/*) continue ;; ./hopper/* | ./horizon1/*) dest=/work/study4/$run ;;
     *) dest=/work/study4/runs/$run ;; esac
   [ -e "$dest" ] || { mkdir -p "$dest"
     cp docs/benchmarks/study4/"$run"/* "$dest/"; }  # the archive holds the RECORD only
