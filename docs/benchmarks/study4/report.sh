@@ -14,6 +14,7 @@ hand() {
     --arm mpr_unclipped=mopac,mpr.mean_before_clip=True \
     --arm mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01 \
     --arm mpr_feedback=mopac,mpr.feedback=True --arm mpr_k1=mopac,mpr.num_samples=1 \
+    --arm mpr_release=mopac,mpr.release_replay=True \
     --seeds 8 --steps valve=5000,knob=5000,gaiting=10000 \
     --set rollout_start_states=2000 --set updates_per_step=10 \
     --set mbpo:rollout_start_states=100000 "$@"

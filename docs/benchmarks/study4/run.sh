@@ -138,10 +138,18 @@ split_stage() { (cd "$SPLIT_AT" && stage "$@"); }
 # compares MoPAC with MPR-off at that horizon.
 h1_stage() { split_stage --tasks gaiting --steps 10000 $SETS --set "rollout_horizon=(1,1,1,1)" \
   --out /work/study4/horizon1 --jobs 1 "$@"; }
+# From 2026-12-24 22:50 UTC gaiting's `mpr_release` (`mpr.release_replay`: the authors' release's
+# sequence, sample 0's noisy actions plus the weighted mean of the noise, clipped at +-1.4), 3
+# seeds after the horizon-1 pair (lane A seeds 0-1, lane B seed 2), before Hopper: gaiting's
+# mpr_k1 (one sample, no mean) ended level with MPR-off and ahead of MoPAC, so the weighted mean of
+# the K executed actions (Alg. 2 as read here) is what hurts gaiting; at lambda 1's near-uniform
+# weights the release's sequence is about one noisy sample too, so this asks whether MoPAC as the
+# authors ran it is free of that harm.
 split_arm() { local arm=$1; shift; split_stage "$@" --algos "" --arm "$arm"; }
 OPT=mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01
 FEEDBACK=mpr_feedback=mopac,mpr.feedback=True
 K1=mpr_k1=mopac,mpr.num_samples=1
+RELEASE=mpr_release=mopac,mpr.release_replay=True
 lane_a() {
   stage $VALVE --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
   split_arm $OPT $GAIT --seeds 0:2
@@ -153,15 +161,17 @@ lane_a() {
   split_stage $VALVE --algos mopac $OFF --seeds 7:8
   split_arm $K1 $GAIT --seeds 2:3
   h1_stage --algos mopac --seeds 0:3
+  split_arm $RELEASE $GAIT --seeds 0:2
   hopper_stage $HOPPER --algos mopac --seeds 3
   hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
-  hopper_stage $HOPPER --algos "" --arm mpr_release=mopac,mpr.release_replay=True --seeds 1
+  hopper_stage $HOPPER --algos "" --arm $RELEASE --seeds 1
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
   stage $VALVE --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5
 }
 lane_b() {
   split_arm $K1 $GAIT --seeds 0:2
   h1_stage --algos "" $OFF --seeds 0:3
+  split_arm $RELEASE $GAIT --seeds 2:3
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
   split_arm $OPT $GAIT --seeds 2:3
   split_arm $OPT $VALVE --seeds 2:3
