@@ -13,7 +13,9 @@ For every setting, from the same N start states of D_env (same elite member per 
              MPR-off would store from the same start states, in the same model
 each with Alg. 2's open-loop replay of a_MPR and with `mpr.feedback` (the weighted deviations
 applied around the policy at the replay's own states), or with `--replays unclipped`
-`mpr.mean_before_clip` (the weighted mean of the unclipped noisy actions, clipped once);
+`mpr.mean_before_clip` (the weighted mean of the unclipped noisy actions, clipped once) or
+`--replays release` `mpr.release_replay` (the authors' release: sample 0's noisy actions plus the
+weighted mean of the noise, clipped at +-1.4);
 `at_bound` is the share of the replayed action coordinates within 0.05 of a bound.
 and the spread of the sample returns within a start state (std over K, mean over N) against
 which lambda should be set, and the largest weight (1/K = uniform, 1 = argmax). An MPR-off
@@ -149,7 +151,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--replays", default="open,feedback",
                         help="comma list of open (Alg. 2's a_MPR), feedback (mpr.feedback), "
-                        "unclipped (mpr.mean_before_clip)")
+                        "unclipped (mpr.mean_before_clip), release (mpr.release_replay)")
     parser.add_argument("--real", action="store_true",
                         help="also replay every sequence in the real MuJoCo task")
     parser.add_argument("--start", choices=("buffer", "visited"), default="buffer",
@@ -160,10 +162,10 @@ def main() -> None:
     parser.add_argument("--bf16", action="store_true",
                         help="MPR under bfloat16 autocast (mpr.bf16; default float32)")
     args = parser.parse_args()
-    unknown = set(args.replays.split(",")) - {"open", "feedback", "unclipped"}
+    unknown = set(args.replays.split(",")) - {"open", "feedback", "unclipped", "release"}
     if unknown:
         parser.error(f"--replays: unknown {', '.join(sorted(unknown))} "
-                     "(open, feedback, unclipped)")
+                     "(open, feedback, unclipped, release)")
 
     agent, env_id = load_agent(args.run)
     cfg = agent.cfg
@@ -203,7 +205,8 @@ def main() -> None:
             mpr_cfg = dataclasses.replace(cfg.mpr, enabled=True, noise_std=sigma,
                                           temperature=lam, relative_temperature=args.relative,
                                           mean_model=mean_model, feedback=replay == "feedback",
-                                          mean_before_clip=replay == "unclipped", bf16=args.bf16)
+                                          mean_before_clip=replay == "unclipped",
+                                          release_replay=replay == "release", bf16=args.bf16)
             torch.manual_seed(args.seed)
             members = model_env.model.random_elites(len(start))
             act, sample_ret, w = optimised_sequence(model_env, policy, value, start, members,
@@ -212,7 +215,8 @@ def main() -> None:
                                                  gamma, value, act, mean_model)
             sample, mpr = float(sample_ret.mean()), float(ret.mean())
             weighted = float((w * sample_ret).sum(-1).mean())
-            line = (f"  {replay:8s}  {sigma:5.2f}  {lam:6.2f}  {sample_ret.std(-1).mean():9.3f}"
+            spread = sample_ret.std(-1).mean() if sample_ret.shape[-1] > 1 else float("nan")
+            line = (f"  {replay:8s}  {sigma:5.2f}  {lam:6.2f}  {spread:9.3f}"
                     f"  {w.amax(-1).mean():5.3f}  {sample:6.3f}  {mpr:6.3f}"
                     f"  {mpr - sample:+10.3f}  {weighted - sample:+6.3f}  {mpr - weighted:+6.3f}"
                     f"  {mpr - pol:+10.3f}  {mpr - sampled:+6.3f}"
