@@ -123,11 +123,11 @@ split_stage() { (cd "$SPLIT_AT" && stage "$@"); }
 # and K is the one factor of the issue's list (temperature, K, sigma, horizon) not yet run there.
 # Against MoPAC it removes the weighted mean of K samples alone (one sample's actions replayed
 # open loop); against MPR-off it adds the sigma 0.5 noise and the open loop.
-# From 2026-12-24 21:50 UTC the third Hopper seed of MoPAC (lane A) and MPR-off (lane B) comes
+# From 2026-12-24 21:40 UTC the third Hopper seed of MoPAC (lane A) and MPR-off (lane B) comes
 # before the one-seed Hopper arms: the two lines' seeds spread from ~400 to ~2,200 on the final
 # policies, so the paper-settings comparison (2 seeds, -899 [-9,926, 8,129]) needs seeds more than
 # the ablation needs one run per setting, which that spread would not resolve.
-# From 2026-12-24 22:20 UTC the horizon, the one factor of the issue's second-ablation list
+# From 2026-12-24 21:55 UTC the horizon, the one factor of the issue's second-ablation list
 # (temperature, K, sigma, horizon) not yet run on any task: gaiting's MoPAC and MPR-off at a fixed
 # horizon of 1 (`rollout_horizon=(1,1,1,1)`, the preset's (0,10,2,5) otherwise), 3 seeds each
 # (lane A MoPAC, lane B MPR-off), after gaiting's mpr_k1 and before Hopper. At horizon 1 a_MPR is
@@ -138,7 +138,7 @@ split_stage() { (cd "$SPLIT_AT" && stage "$@"); }
 # compares MoPAC with MPR-off at that horizon.
 h1_stage() { split_stage --tasks gaiting --steps 10000 $SETS --set "rollout_horizon=(1,1,1,1)" \
   --out /work/study4/horizon1 --jobs 1 "$@"; }
-# From 2026-12-24 22:47 UTC gaiting's `mpr_release` (`mpr.release_replay`: the authors' release's
+# From 2026-12-24 22:45 UTC gaiting's `mpr_release` (`mpr.release_replay`: the authors' release's
 # sequence, sample 0's noisy actions plus the weighted mean of the noise, clipped at +-1.4), 3
 # seeds after the horizon-1 pair (lane A seeds 0-1, lane B seed 2), before Hopper: gaiting's
 # mpr_k1 (one sample, no mean) ended level with MPR-off and ahead of MoPAC, so the weighted mean of
