@@ -54,6 +54,10 @@ from mopac_core.trainer import load_agent
 from mopac_study.critic import at_bound
 from mopac_study.study import ci95
 
+REPLAYS = {"open": "", "feedback": "feedback", "unclipped": "mean_before_clip",
+           "release": "release_replay"}
+"""--replays names -> the MPRConfig flag each sets (open, Alg. 2's a_MPR: none)"""
+
 
 class RealTask:
     """The Gymnasium MuJoCo task itself, stepped from model start states: each row's whole env
@@ -150,8 +154,9 @@ def main() -> None:
                         help="lambda in std units of the K returns (mpr.relative_temperature)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--replays", default="open,feedback",
-                        help="comma list of open (Alg. 2's a_MPR), feedback (mpr.feedback), "
-                        "unclipped (mpr.mean_before_clip), release (mpr.release_replay)")
+                        help="comma list of " + ", ".join(
+                            f"{name} (mpr.{flag})" if flag else f"{name} (Alg. 2's a_MPR)"
+                            for name, flag in REPLAYS.items()))
     parser.add_argument("--real", action="store_true",
                         help="also replay every sequence in the real MuJoCo task")
     parser.add_argument("--start", choices=("buffer", "visited"), default="buffer",
@@ -162,10 +167,9 @@ def main() -> None:
     parser.add_argument("--bf16", action="store_true",
                         help="MPR under bfloat16 autocast (mpr.bf16; default float32)")
     args = parser.parse_args()
-    unknown = set(args.replays.split(",")) - {"open", "feedback", "unclipped", "release"}
+    unknown = set(args.replays.split(",")) - REPLAYS.keys()
     if unknown:
-        parser.error(f"--replays: unknown {', '.join(sorted(unknown))} "
-                     "(open, feedback, unclipped, release)")
+        parser.error(f"--replays: unknown {', '.join(sorted(unknown))} ({', '.join(REPLAYS)})")
 
     agent, env_id = load_agent(args.run)
     cfg = agent.cfg
@@ -202,11 +206,10 @@ def main() -> None:
         for replay, sigma, lam in itertools.product(args.replays.split(","),
                                                     map(float, args.noise.split(",")),
                                                     map(float, args.temperatures.split(","))):
+            flags = {flag: flag == REPLAYS[replay] for flag in REPLAYS.values() if flag}
             mpr_cfg = dataclasses.replace(cfg.mpr, enabled=True, noise_std=sigma,
                                           temperature=lam, relative_temperature=args.relative,
-                                          mean_model=mean_model, feedback=replay == "feedback",
-                                          mean_before_clip=replay == "unclipped",
-                                          release_replay=replay == "release", bf16=args.bf16)
+                                          mean_model=mean_model, bf16=args.bf16, **flags)
             torch.manual_seed(args.seed)
             members = model_env.model.random_elites(len(start))
             act, sample_ret, w = optimised_sequence(model_env, policy, value, start, members,
