@@ -7,6 +7,7 @@ echo 19 > /proc/self/autogroup 2>/dev/null || true
 cd /work/main
 export MUJOCO_GL=egl OMP_NUM_THREADS=1
 STUDY="nice -n 19 .venv/bin/python -m mopac_study tasks --eval-episodes 10 --summary-only"
+HAND_SETS="--set rollout_start_states=2000 --set updates_per_step=10 --set mbpo:rollout_start_states=100000"
 hand() {
   $STUDY --tasks valve,knob,gaiting --algos mopac,mbpo,sac --arm mpr_off=mopac,mpr.enabled=False \
     --arm mbpo_r08=mbpo,real_ratio=0.8 --arm mpr_bf16=mopac,mpr.bf16=True \
@@ -15,9 +16,7 @@ hand() {
     --arm mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01 \
     --arm mpr_feedback=mopac,mpr.feedback=True --arm mpr_k1=mopac,mpr.num_samples=1 \
     --arm mpr_release=mopac,mpr.release_replay=True \
-    --seeds 8 --steps valve=5000,knob=5000,gaiting=10000 \
-    --set rollout_start_states=2000 --set updates_per_step=10 \
-    --set mbpo:rollout_start_states=100000 "$@"
+    --seeds 8 --steps valve=5000,knob=5000,gaiting=10000 $HAND_SETS "$@"
 }
 hopper() {
   $STUDY --tasks Hopper-v5 --algos mopac,mbpo --arm mpr_off=mopac,mpr.enabled=False \
@@ -27,8 +26,7 @@ hopper() {
 }
 horizon1() {  # gaiting's MoPAC and MPR-off at a fixed horizon of 1 (the second ablation's horizon)
   $STUDY --tasks gaiting --algos mopac --arm mpr_off=mopac,mpr.enabled=False --seeds 3 \
-    --steps 10000 --set rollout_start_states=2000 --set updates_per_step=10 \
-    --set mbpo:rollout_start_states=100000 --set "rollout_horizon=(1,1,1,1)" "$@"
+    --steps 10000 $HAND_SETS --set "rollout_horizon=(1,1,1,1)" "$@"
 }
 hand --out /work/study4/runs --archive docs/benchmarks/study4
 [ -d /work/study4/hopper ] && hopper --out /work/study4/hopper --archive docs/benchmarks/study4/hopper
