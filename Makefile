@@ -31,12 +31,13 @@ $(STAMP): pyproject.toml
 train: $(STAMP)
 	$(PY) -m bringup sim --run-dir $(RUN) $(TRAIN_ARGS)
 
-# Two workers, a test file each at a time (module-scoped graphs stay on one worker); the slowest
-# durations are printed at the end. `make test TEST_JOBS=0` runs in one process.
+# Two workers, a test file each at a time (module-scoped graphs stay on one worker), in the order
+# tests/conftest.py sets (the sim graph first; xdist would otherwise reorder files by test count);
+# the slowest durations are printed at the end. `make test TEST_JOBS=0` runs in one process.
 TEST_JOBS  ?= 2
 
 test: $(STAMP)
-	$(PY) -m pytest $(if $(filter 0,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadfile) --durations=15 $(PYTEST_ARGS)
+	$(PY) -m pytest $(if $(filter 0,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadfile --no-loadscope-reorder) --durations=15 $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -38,7 +38,9 @@ def ros_domain_id() -> int:
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Whole-graph tests first, the sim graph (the longest, ~15 min) at the very front: under
-    `make test`'s two workers (`-n 2 --dist loadfile`) the other worker runs the rest beside it."""
+    `make test`'s two workers (`-n 2 --dist loadfile --no-loadscope-reorder`) the other worker
+    runs the rest beside it. Without `--no-loadscope-reorder` xdist (3.6+) hands out files by
+    their number of tests, most first, and the sim graph's three tests start near the end."""
     def rank(item: pytest.Item) -> int:
         path = item.nodeid  # always with "/"
         return 0 if "integration/test_sim_graph.py" in path else 1 if "integration/" in path else 2
