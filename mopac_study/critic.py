@@ -26,6 +26,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from mopac_core.agents import Agent
+from mopac_core.trainer import load_agent
+
 BATCH = 4096
 """states sampled from each buffer"""
 ACTIONS = 32
@@ -66,9 +69,11 @@ def top_rewards(reward: torch.Tensor, real: torch.Tensor) -> float:
     return float((reward > torch.quantile(real, 0.9)).float().mean())
 
 
-def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
+def diagnose(run: str | Path, seed: int = 0, loaded: tuple[Agent, str] | None = None
+             ) -> list[dict[str, float | str]]:
     """One row per buffer of the run in `run` (a run folder's checkpoint.pt or a checkpoint
-    file; the same rows for the same `seed`): `buffer`, `size`,
+    file, or `loaded`, what `load_agent(run)` returned to a caller that has it; the same rows for
+    the same `seed`): `buffer`, `size`,
     `reward_mean`, `reward_std`, `reward_scale` (mean |r| / (1 - gamma): the size of a return
     those rewards make), `top_rewards` (share of the rewards above the 90th percentile of all
     D_env's: about 0.1 for D_env, what share of the best real steps a model buffer holds),
@@ -86,9 +91,7 @@ def diagnose(run: str | Path, seed: int = 0) -> list[dict[str, float | str]]:
     D_model how far predictions lie from them), `s'_outside` (share of s' with a coordinate
     outside the range of every state and next state in D_env), and the run's `alpha` and
     `real_ratio`."""
-    from mopac_core.trainer import load_agent
-
-    agent, _ = load_agent(run)
+    agent, _ = loaded or load_agent(run)
     sac, rng = agent.sac, np.random.default_rng(seed)
     buffers = {"env": agent.env_buffer}
     model_buffer = getattr(agent, "model_buffer", None)
@@ -145,7 +148,8 @@ def soft_returns(rew: np.ndarray, logp: np.ndarray, done: np.ndarray, gamma: flo
 
 
 def value_error(run: str | Path, episodes: int = VALUE_EPISODES, tail: int = VALUE_TAIL,
-                seed: int = 0) -> dict[str, float | str]:
+                seed: int = 0, loaded: tuple[Agent, str] | None = None
+                ) -> dict[str, float | str]:
     """The critic against what it estimates, in the real task: `episodes` episodes of the
     policy's samples a ~ pi(s) from reset(seed + i), each run `tail` steps past the task's time
     limit (the critic bootstraps at a time limit, so its Q is the value of going on), and at
@@ -153,14 +157,13 @@ def value_error(run: str | Path, episodes: int = VALUE_EPISODES, tail: int = VAL
     follows (`soft_returns`). Returns `states`, the run's `alpha`, `q` and `soft_return` (means),
     `q_error` (mean Q - G) with `q_error_ci` (the half width of its 95 % interval over the
     episodes' means), `relative_error` and `error_std` (the mean and standard deviation of Q - G
-    over mean |G|: REDQ's normalised bias and its spread)."""
+    over mean |G|: REDQ's normalised bias and its spread). `loaded` as for `diagnose`."""
     import gymnasium as gym
 
     from mopac_core.envs import make_env
-    from mopac_core.trainer import load_agent
     from mopac_study.study import ci95
 
-    agent, env_id = load_agent(run)  # (registers the task: its time limit is in the spec)
+    agent, env_id = loaded or load_agent(run)  # (registers the task: its time limit is in the spec)
     sac = agent.sac
     limit = gym.spec(env_id).max_episode_steps
     env = make_env(env_id, max_episode_steps=limit + tail)

@@ -755,10 +755,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         from mopac_study import critic
 
         try:
-            print(critic.table([row for run in args.runs for row in critic.diagnose(run)]))
+            rows, values = [], []
+            for run in args.runs:  # each checkpoint loaded once
+                loaded = critic.load_agent(run)
+                rows += critic.diagnose(run, loaded=loaded)
+                if args.value:
+                    values.append(critic.value_error(run, loaded=loaded))
+            print(critic.table(rows))
             if args.value:
-                print("\n" + critic.table([critic.value_error(run) for run in args.runs],
-                                           critic.VALUE_COLUMNS))
+                print("\n" + critic.table(values, critic.VALUE_COLUMNS))
         except CheckpointError as err:
             raise SystemExit(f"mopac_study critic: {err}") from None
         return 0

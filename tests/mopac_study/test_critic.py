@@ -108,7 +108,9 @@ def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
     # the critic against the soft returns of its policy in the task: InvertedPendulum-v5's
     # policies after 150 steps drop the pole within the time limit, so every step counts
     value = critic.value_error(sac, episodes=3, tail=10)
-    assert value == critic.value_error(sac, episodes=3, tail=10)
+    loaded = critic.load_agent(sac)  # a caller's loaded checkpoint: the same rows, the same value
+    assert value == critic.value_error(sac, episodes=3, tail=10, loaded=loaded)
+    assert critic.diagnose(sac, loaded=loaded) == rows[2:]
     assert 3 <= value["states"] < 3000 and 0.0 < value["soft_return"] < 100.0
     assert abs(value["q_error"] - (value["q"] - value["soft_return"])) < 1e-6
     assert value["q_error_ci"] > 0.0 and value["error_std"] > 0.0
