@@ -145,11 +145,21 @@ h1_stage() { split_stage --tasks gaiting --steps 10000 $SETS --set "rollout_hori
 # the K executed actions (Alg. 2 as read here) is what hurts gaiting; at lambda 1's near-uniform
 # weights the release's sequence is about one noisy sample too, so this asks whether MoPAC as the
 # authors ran it is free of that harm.
+# From 2026-12-25 00:32 UTC, after the release arm: gaiting's seeds 3-4 of MoPAC, mpr_k1 and
+# MPR-off (the paired interval of mpr_k1 against MoPAC, [-0.40, 2.60] with 2 degrees of freedom,
+# does not yet exclude zero where the Welch one does), and the temperature alone on gaiting,
+# `mpr_t01` (`mpr.temperature=0.1`, 3 seeds): on the hand tasks the temperature was changed only
+# together with the mean model (`mpr_opt`); at lambda 1 the weights are near-uniform (largest
+# 0.02-0.03), so a smaller lambda concentrates them on fewer samples, a weighted mean nearer one
+# sample. If the mean over K is what harms gaiting, mpr_t01 ends between MoPAC and mpr_k1. Lane A
+# mpr_t01 seeds 0-1 then the seed-4 runs, lane B mpr_k1 and MoPAC seed 3, mpr_t01 seed 2, MPR-off
+# seed 3; the Hopper runs after them.
 split_arm() { local arm=$1; shift; split_stage "$@" --algos "" --arm "$arm"; }
 OPT=mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01
 FEEDBACK=mpr_feedback=mopac,mpr.feedback=True
 K1=mpr_k1=mopac,mpr.num_samples=1
 RELEASE=mpr_release=mopac,mpr.release_replay=True
+T01=mpr_t01=mopac,mpr.temperature=0.1
 lane_a() {
   stage $VALVE --algos "" --arm mpr_mean=mopac,mpr.mean_model=True --seeds 3
   split_arm $OPT $GAIT --seeds 0:2
@@ -162,8 +172,12 @@ lane_a() {
   split_arm $K1 $GAIT --seeds 2:3
   h1_stage --algos mopac --seeds 0:3
   split_arm $RELEASE $GAIT --seeds 0:2
+  split_arm $T01 $GAIT --seeds 0:2
+  split_arm $K1 $GAIT --seeds 4:5
+  split_stage $GAIT --algos mopac --seeds 4:5
+  split_stage $GAIT --algos "" $OFF --seeds 4:5
   hopper_stage $HOPPER --algos mopac --seeds 3
-  hopper_stage $HOPPER --algos "" --arm mpr_t01=mopac,mpr.temperature=0.1 --seeds 1
+  hopper_stage $HOPPER --algos "" --arm $T01 --seeds 1
   hopper_stage $HOPPER --algos "" --arm $RELEASE --seeds 1
   stage --tasks knob --algos mopac $OFF --seeds 5 --steps 5000 $ONE  # 3 seeds could not tell
   stage $VALVE --algos mopac,mbpo,sac $OFF --arm mbpo_r08=mbpo,real_ratio=0.8 --seeds 5
@@ -172,6 +186,10 @@ lane_b() {
   split_arm $K1 $GAIT --seeds 0:2
   h1_stage --algos "" $OFF --seeds 0:3
   split_arm $RELEASE $GAIT --seeds 2:3
+  split_arm $K1 $GAIT --seeds 3:4
+  split_stage $GAIT --algos mopac --seeds 3:4
+  split_arm $T01 $GAIT --seeds 2:3
+  split_stage $GAIT --algos "" $OFF --seeds 3:4
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
   split_arm $OPT $GAIT --seeds 2:3
   split_arm $OPT $VALVE --seeds 2:3
