@@ -15,7 +15,7 @@ hand() {
     --arm mpr_unclipped=mopac,mpr.mean_before_clip=True \
     --arm mpr_opt=mopac,mpr.mean_model=True,mpr.temperature=0.01 \
     --arm mpr_feedback=mopac,mpr.feedback=True --arm mpr_k1=mopac,mpr.num_samples=1 \
-    --arm mpr_release=mopac,mpr.release_replay=True \
+    --arm mpr_release=mopac,mpr.release_replay=True --arm mpr_t01=mopac,mpr.temperature=0.1 \
     --seeds 8 --steps valve=5000,knob=5000,gaiting=10000 $HAND_SETS "$@"
 }
 hopper() {
