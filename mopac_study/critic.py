@@ -64,6 +64,12 @@ def at_bound(actions: torch.Tensor, margin: float = 0.05) -> float:
     return float((actions.abs() > 1.0 - margin).float().mean())
 
 
+def beyond_bound(actions: torch.Tensor) -> float:
+    """Share of the coordinates of `actions` [n, a] outside [-1, 1] (no env step takes them; the
+    release's MPR sequence, clipped at +-1.4, stores them)."""
+    return float((actions.abs() > 1.0).float().mean())
+
+
 def top_rewards(reward: torch.Tensor, real: torch.Tensor) -> float:
     """Share of `reward` [n] above the 90th percentile of the real rewards `real` [m]."""
     return float((reward > torch.quantile(real, 0.9)).float().mean())
@@ -84,7 +90,8 @@ def diagnose(run: str | Path, seed: int = 0, loaded: tuple[Agent, str] | None = 
     deterministic action, over the same for the policy's own samples: 1 = the buffer's actions
     spread about the policy as its samples do, below 1 narrower), `at_bound` (share of the
     stored action coordinates within 0.05 of -1 or 1: MPR's weighted mean of clipped noisy
-    actions lies inside the bounds where the policy acts at them), `terminal` (share of the
+    actions lies inside the bounds where the policy acts at them), `beyond_bound` (share of them
+    outside [-1, 1]), `terminal` (share of the
     transitions that end their episode), `entropy`
     (-mean log pi(a~|s)), `s'_distance` (median distance of s' to the nearest other D_env state,
     in D_env standard deviations per dimension: for D_env the spacing of real states, for
@@ -128,7 +135,8 @@ def diagnose(run: str | Path, seed: int = 0, loaded: tuple[Agent, str] | None = 
             "top_rewards": top_rewards(reward, real.rew.ravel()),
             "q": float(q.mean()), "q_next_minus_q": float((q_next - q)[live].mean()),
             "q_action_spread": float(spread.mean()), "action_offset": offset,
-            "at_bound": at_bound(batch.act), "terminal": float(batch.done.float().mean()),
+            "at_bound": at_bound(batch.act), "beyond_bound": beyond_bound(batch.act),
+            "terminal": float(batch.done.float().mean()),
             "entropy": float(-logp.mean()),
             "s'_distance": float(distance.median()), "s'_outside": float(outside.float().mean())})
     return rows
@@ -197,7 +205,7 @@ def value_error(run: str | Path, episodes: int = VALUE_EPISODES, tail: int = VAL
 
 COLUMNS = ("buffer", "size", "alpha", "real_ratio", "reward_mean", "reward_std", "reward_scale",
            "top_rewards", "q", "q_next_minus_q", "q_action_spread", "action_offset", "at_bound",
-           "terminal", "entropy", "s'_distance", "s'_outside")
+           "beyond_bound", "terminal", "entropy", "s'_distance", "s'_outside")
 
 
 VALUE_COLUMNS = ("states", "alpha", "q", "soft_return", "q_error", "q_error_ci", "relative_error",

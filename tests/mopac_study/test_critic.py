@@ -48,6 +48,9 @@ def test_at_bound_is_the_share_of_coordinates_near_minus_or_plus_one():
     # the mean of clipped noisy actions about a bound lies inside it
     noisy = (torch.ones(10_000, 1) + 0.5 * torch.randn(10_000, 1)).clamp(-1.0, 1.0)
     assert critic.at_bound(noisy) > 0.4 and critic.at_bound(noisy.mean(0, keepdim=True)) == 0.0
+    # the bound itself is inside; the release's clip at +-1.4 leaves some outside
+    assert critic.beyond_bound(torch.tensor([[1.0, -1.2], [1.4, 0.0]])) == 0.5
+    assert critic.beyond_bound(noisy) == 0.0
 
 
 def test_top_rewards_is_the_share_above_the_real_90th_percentile():
@@ -93,6 +96,8 @@ def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
     assert 0.5 < model["action_offset"] < 2.0
     # InvertedPendulum-v5 ends an episode when the pole falls: 150 real steps hold at least one
     assert 0.0 < env["terminal"] < 0.5 and 0.0 <= model["at_bound"] <= 1.0
+    # no env step takes an action outside [-1, 1], nor does MBPO's policy store one
+    assert env["beyond_bound"] == 0.0 and model["beyond_bound"] == 0.0
     # no real reward above InvertedPendulum's 1 a step, which is also its 90th percentile (the
     # model predicts some above it)
     assert env["top_rewards"] == 0.0 and 0.0 <= model["top_rewards"] < 1.0
