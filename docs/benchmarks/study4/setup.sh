@@ -9,7 +9,7 @@ for FREEZE in cd29301 763c504 d6ca054; do  # the freezes the stages of run.sh ru
   [ -d /work/frozen/$FREEZE ] || git worktree add --detach /work/frozen/$FREEZE $FREEZE
 done
 mkdir -p /work/study4/runs
-cp docs/benchmarks/study4/{run.sh,report.sh,load.sh} /work/study4/
+cp docs/benchmarks/study4/{run.sh,report.sh,load.sh,wait_lane.sh} /work/study4/
 # the hand runs' archive is study4/TASK/..., the Hopper runs' study4/hopper/Hopper-v5/..., the
 # horizon-1 gaiting runs' study4/horizon1/gaiting/...
 (cd docs/benchmarks/study4 && find . -name eval_final.json -printf '%h\n') | while read -r run; do
