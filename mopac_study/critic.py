@@ -60,14 +60,9 @@ def action_offset(stored: torch.Tensor, mean: torch.Tensor, sampled: torch.Tenso
 
 
 def at_bound(actions: torch.Tensor, margin: float = 0.05) -> float:
-    """Share of the coordinates of `actions` [n, a] (in [-1, 1]) within `margin` of a bound."""
+    """Share of the coordinates of `actions` [n, a] within `margin` of a bound of [-1, 1] or
+    beyond it (margin 0: the share outside [-1, 1])."""
     return float((actions.abs() > 1.0 - margin).float().mean())
-
-
-def beyond_bound(actions: torch.Tensor) -> float:
-    """Share of the coordinates of `actions` [n, a] outside [-1, 1] (no env step takes them; the
-    release's MPR sequence, clipped at +-1.4, stores them)."""
-    return float((actions.abs() > 1.0).float().mean())
 
 
 def top_rewards(reward: torch.Tensor, real: torch.Tensor) -> float:
@@ -91,7 +86,8 @@ def diagnose(run: str | Path, seed: int = 0, loaded: tuple[Agent, str] | None = 
     spread about the policy as its samples do, below 1 narrower), `at_bound` (share of the
     stored action coordinates within 0.05 of -1 or 1: MPR's weighted mean of clipped noisy
     actions lies inside the bounds where the policy acts at them), `beyond_bound` (share of them
-    outside [-1, 1]), `terminal` (share of the
+    outside [-1, 1], `at_bound` with margin 0: no env step takes them, the release's MPR
+    sequence, clipped at +-1.4, stores them), `terminal` (share of the
     transitions that end their episode), `entropy`
     (-mean log pi(a~|s)), `s'_distance` (median distance of s' to the nearest other D_env state,
     in D_env standard deviations per dimension: for D_env the spacing of real states, for
@@ -135,7 +131,7 @@ def diagnose(run: str | Path, seed: int = 0, loaded: tuple[Agent, str] | None = 
             "top_rewards": top_rewards(reward, real.rew.ravel()),
             "q": float(q.mean()), "q_next_minus_q": float((q_next - q)[live].mean()),
             "q_action_spread": float(spread.mean()), "action_offset": offset,
-            "at_bound": at_bound(batch.act), "beyond_bound": beyond_bound(batch.act),
+            "at_bound": at_bound(batch.act), "beyond_bound": at_bound(batch.act, 0.0),
             "terminal": float(batch.done.float().mean()),
             "entropy": float(-logp.mean()),
             "s'_distance": float(distance.median()), "s'_outside": float(outside.float().mean())})

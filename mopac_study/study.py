@@ -752,12 +752,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     if args.command == "critic":
         from mopac_core.checkpoint import CheckpointError
+        from mopac_core.trainer import load_agent
         from mopac_study import critic
 
         try:
             rows, values = [], []
             for run in args.runs:  # each checkpoint loaded once
-                loaded = critic.load_agent(run)
+                loaded = load_agent(run)
                 rows += critic.diagnose(run, loaded=loaded)
                 if args.value:
                     values.append(critic.value_error(run, loaded=loaded))

@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import torch
 
+from mopac_core.trainer import load_agent
 from mopac_study import critic
 
 TINY = ["--set", "random_steps=50", "--set", "epoch_length=50", "--set", "model_train_freq=50",
@@ -49,8 +50,8 @@ def test_at_bound_is_the_share_of_coordinates_near_minus_or_plus_one():
     noisy = (torch.ones(10_000, 1) + 0.5 * torch.randn(10_000, 1)).clamp(-1.0, 1.0)
     assert critic.at_bound(noisy) > 0.4 and critic.at_bound(noisy.mean(0, keepdim=True)) == 0.0
     # the bound itself is inside; the release's clip at +-1.4 leaves some outside
-    assert critic.beyond_bound(torch.tensor([[1.0, -1.2], [1.4, 0.0]])) == 0.5
-    assert critic.beyond_bound(noisy) == 0.0
+    assert critic.at_bound(torch.tensor([[1.0, -1.2], [1.4, 0.0]]), margin=0.0) == 0.5
+    assert critic.at_bound(noisy, margin=0.0) == 0.0
 
 
 def test_top_rewards_is_the_share_above_the_real_90th_percentile():
@@ -113,7 +114,7 @@ def test_critic_rows_per_buffer_and_the_command_line(tmp_path):
     # the critic against the soft returns of its policy in the task: InvertedPendulum-v5's
     # policies after 150 steps drop the pole within the time limit, so every step counts
     value = critic.value_error(sac, episodes=3, tail=10)
-    loaded = critic.load_agent(sac)  # a caller's loaded checkpoint: the same rows, the same value
+    loaded = load_agent(sac)  # a caller's loaded checkpoint: the same rows, the same value
     assert value == critic.value_error(sac, episodes=3, tail=10, loaded=loaded)
     assert critic.diagnose(sac, loaded=loaded) == rows[2:]
     assert 3 <= value["states"] < 3000 and 0.0 < value["soft_return"] < 100.0
