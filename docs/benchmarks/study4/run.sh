@@ -175,7 +175,6 @@ lane_a() {
   split_arm $T01 $GAIT --seeds 0:2
   split_arm $K1 $GAIT --seeds 4:5
   split_stage $GAIT --algos mopac --seeds 4:5
-  split_stage $GAIT --algos "" $OFF --seeds 4:5
   hopper_stage $HOPPER --algos mopac --seeds 3
   hopper_stage $HOPPER --algos "" --arm $T01 --seeds 1
   hopper_stage $HOPPER --algos "" --arm $RELEASE --seeds 1
@@ -189,7 +188,7 @@ lane_b() {
   split_arm $K1 $GAIT --seeds 3:4
   split_stage $GAIT --algos mopac --seeds 3:4
   split_arm $T01 $GAIT --seeds 2:3
-  split_stage $GAIT --algos "" $OFF --seeds 3:4
+  split_stage $GAIT --algos "" $OFF --seeds 3:5  # seed 4 here, not in lane A: gaiting done sooner
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 1
   split_arm $OPT $GAIT --seeds 2:3
   split_arm $OPT $VALVE --seeds 2:3
