@@ -67,7 +67,8 @@ class NodeProcess:
     `module` may also be the path of a script (ending in `.py`), run as `python PATH`; `prefix`
     a command that execs it (e.g. `ip netns exec NS`, tests/netns.py).
 
-    Output goes to a log file whose text `output()` returns (shown when a test fails).
+    Output goes to a temporary log file whose text `output()` returns (shown when a test fails);
+    `stop()` keeps the text and removes the file, so stopped processes leave nothing in /tmp.
     """
 
     def __init__(self, module: str, domain_id: int, params: dict[str, Any] | None = None,
@@ -76,6 +77,7 @@ class NodeProcess:
         self.module = module
         self._log = tempfile.NamedTemporaryFile(  # noqa: SIM115 - lives as long as the process
             "w+", prefix=Path(module).name.replace(".", "_") + "_", suffix=".log", delete=False)
+        self._output: str | None = None  # the log's text once stopped
         target = [module] if module.endswith(".py") else ["-m", module]
         cmd = [*prefix, sys.executable, *target, *(args or [])]
         if params:
@@ -90,6 +92,8 @@ class NodeProcess:
         return Path(self._log.name)
 
     def output(self) -> str:
+        if self._output is not None:
+            return self._output
         return self.log_path.read_text(errors="replace")
 
     def alive(self) -> bool:
@@ -106,7 +110,10 @@ class NodeProcess:
                 self.proc.wait(10)
             except ProcessLookupError:
                 pass
-        self._log.close()
+        if self._output is None:
+            self._output = self.output()
+            self._log.close()
+            self.log_path.unlink(missing_ok=True)
         return self.proc.returncode
 
     def __enter__(self) -> NodeProcess:

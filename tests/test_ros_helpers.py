@@ -27,3 +27,16 @@ def test_probe_hears_a_node_process(ros_domain_id, tmp_path):
             wait_until(lambda: len(heard) >= 3, 60, what="three messages on /chatter")
             assert talker.alive()
         assert heard[0].data == "hello"
+    assert not talker.alive() and not talker.log_path.exists()  # stopped, its log file removed
+
+
+def test_a_stopped_process_keeps_its_output_and_removes_its_log(ros_domain_id, tmp_path):
+    script = tmp_path / "hello.py"
+    script.write_text("print('hello from the node', flush=True)\n")
+    with NodeProcess(str(script), ros_domain_id) as proc:
+        wait_until(lambda: "hello from the node" in proc.output(), 60, what="the script's line")
+        log = proc.log_path
+    assert not log.exists()
+    assert "hello from the node" in proc.output()
+    assert proc.stop() == 0  # a second stop keeps the code and the text
+    assert "hello from the node" in proc.output()
