@@ -560,40 +560,62 @@ def _difference(mopac: dict[str, object], other: dict[str, object], prefix: str)
 def plot_task(specs: Sequence[RunSpec], task: str, out: str | Path,
               threshold: float | None = None) -> Path | None:
     """Learning curves of one task: eval return vs env steps, mean and 95 % interval over
-    seeds (the band where at least two seeds have logged that step), one line per algo, over
-    each algo's `results_of` runs."""
+    seeds (the band where at least two seeds have logged that step), one line per algo or arm,
+    over each line's `results_of` runs. MoPAC's arms other than `MPR_OFF` (the second
+    ablations) get a panel of their own, beside MoPAC and MPR-off drawn again for reference;
+    each line keeps one colour."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    drawn = False
-    for algo in dict.fromkeys(s.line for s in specs if s.task == task):
-        curves = [load_curve(Path(s.folder)) for s in
-                  results_of([s for s in specs if s.task == task and s.line == algo])]
-        if not curves:
-            continue
-        xs = np.unique(np.concatenate([x for x, _ in curves]))
-        stats = [ci95([y[x == step][0] for x, y in curves if step in x]) for step in xs]
-        mean, half = np.array(stats).T
-        seeds = f"{len(curves)} seed{'s' * (len(curves) > 1)}"
-        line, = ax.plot(xs, mean, marker=".", label=f"{algo} ({seeds})")
-        band = ~np.isnan(half)
-        ax.fill_between(xs[band], (mean - half)[band], (mean + half)[band],
-                        color=line.get_color(), alpha=0.2)
-        drawn = True
-    if not drawn:
-        plt.close(fig)
+    task_specs = [s for s in specs if s.task == task]
+    curves = {}
+    for name in dict.fromkeys(s.line for s in task_specs):
+        runs = results_of([s for s in task_specs if s.line == name])
+        if runs:
+            curves[name] = [load_curve(Path(s.folder)) for s in runs]
+    if not curves:
         return None
-    if threshold is not None:
-        ax.axhline(threshold, color="grey", ls="--", lw=1, label=f"threshold {threshold:g}")
-    ax.set_title(f"{task} ({specs[0].env})")
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("eval return (mean, 95 % CI over seeds)")
-    ax.grid(alpha=0.3)
-    ax.legend()
+    panels = plot_panels(task_specs, list(curves))
+    tab20 = plt.get_cmap("tab20").colors
+    colours = dict(zip(curves, (tab20[0::2] + tab20[1::2]) * 2))  # the 10 strong ones first
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 4.2), sharey=True,
+                             squeeze=False)
+    for ax, names, title in zip(axes[0], panels, ("", ": second ablations")):
+        for name in names:
+            _draw_curves(ax, curves[name], name, colours[name])
+        if threshold is not None:
+            ax.axhline(threshold, color="grey", ls="--", lw=1, label=f"threshold {threshold:g}")
+        ax.set_title(f"{task} ({task_specs[0].env}){title if len(panels) > 1 else ''}")
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    axes[0][0].set_ylabel("eval return (mean, 95 % CI over seeds)")
     return save_figure(fig, out)
+
+
+def plot_panels(specs: Sequence[RunSpec], names: Sequence[str]) -> list[list[str]]:
+    """The lines `names` (those with results) of each panel of `plot_task`: the algos, their
+    arms other than MoPAC's and `MPR_OFF`; then, if any, MoPAC's other arms with "mopac" and
+    `MPR_OFF` again."""
+    ablations = {s.line for s in specs if s.arm and s.algo == "mopac" and s.line != MPR_OFF}
+    panels = [[n for n in names if n not in ablations]]
+    if ablations & set(names):
+        panels.append([n for n in names if n in ablations or n in ("mopac", MPR_OFF)])
+    return [p for p in panels if p]
+
+
+def _draw_curves(ax, curves: Sequence[tuple[np.ndarray, np.ndarray]], name: str,
+                 colour) -> None:
+    """One line's mean over its seeds' (env steps, eval return) curves and its 95 % band."""
+    xs = np.unique(np.concatenate([x for x, _ in curves]))
+    stats = [ci95([y[x == step][0] for x, y in curves if step in x]) for step in xs]
+    mean, half = np.array(stats).T
+    seeds = f"{len(curves)} seed{'s' * (len(curves) > 1)}"
+    ax.plot(xs, mean, marker=".", color=colour, label=f"{name} ({seeds})")
+    band = ~np.isnan(half)
+    ax.fill_between(xs[band], (mean - half)[band], (mean + half)[band], color=colour, alpha=0.2)
 
 
 RECORD = ("progress.csv", "config.json", "eval_final.json")

@@ -161,6 +161,22 @@ def test_summary_counts_seeds_reaching_the_threshold_and_the_interval(tmp_path):
         md.read_text()
 
 
+def test_second_ablations_get_a_panel_of_their_own_beside_mopac_and_mpr_off():
+    def spec(algo: str, arm: str = "") -> study.RunSpec:
+        return study.RunSpec("gaiting", "OpenHandGaiting-v0", algo, 0, 100, f"/runs/{arm or algo}",
+                             arm=arm)
+
+    specs = [spec("mopac"), spec("sac"), spec("mopac", study.MPR_OFF), spec("mbpo", "mbpo_r08"),
+             spec("mopac", "mpr_k1"), spec("mopac", "mpr_t01")]
+    lines = [s.line for s in specs]
+    assert study.plot_panels(specs, lines) == [
+        ["mopac", "sac", "mpr_off", "mbpo_r08"], ["mopac", "mpr_off", "mpr_k1", "mpr_t01"]]
+    assert study.plot_panels(specs[:4], lines[:4]) == [["mopac", "sac", "mpr_off", "mbpo_r08"]]
+    # an ablation without results yet: one panel
+    assert study.plot_panels(specs, lines[:4]) == [["mopac", "sac", "mpr_off", "mbpo_r08"]]
+    assert study.plot_panels(specs, ["mpr_k1"]) == [["mpr_k1"]]
+
+
 def test_mopac_is_compared_with_each_line_over_seeds_and_paired_by_seed(tmp_path):
     specs = study.plan(["valve"], ["mopac", "sac"], [0, 1, 2], 250, tmp_path)
     for algo, finals in (("mopac", (5.0, 6.0, 7.0)), ("sac", (4.0, 6.0, 5.0))):

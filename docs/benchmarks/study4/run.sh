@@ -195,8 +195,8 @@ lane_b() {
   split_arm $FEEDBACK $VALVE --seeds 2:3
   split_arm $K1 $VALVE --seeds 1:3
   split_arm $FEEDBACK $GAIT --seeds 1:3
+  hopper_stage $HOPPER --algos "" $OFF --seeds 3  # the third seed of the pair first
   hopper_stage $HOPPER --algos "" --arm mpr_s02=mopac,mpr.noise_std=0.2 --seeds 2
-  hopper_stage $HOPPER --algos "" $OFF --seeds 3
   hopper_stage $HOPPER --algos "" --arm mpr_k20=mopac,mpr.num_samples=20 --seeds 1
   hopper_stage $HOPPER --algos mbpo --seeds 2
 }
