@@ -596,9 +596,9 @@ def plot_task(specs: Sequence[RunSpec], task: str, out: str | Path,
 
 
 def plot_panels(specs: Sequence[RunSpec], names: Sequence[str]) -> list[list[str]]:
-    """The lines `names` (those with results) of each panel of `plot_task`: the algos, their
-    arms other than MoPAC's and `MPR_OFF`; then, if any, MoPAC's other arms with "mopac" and
-    `MPR_OFF` again."""
+    """The lines `names` (those with results) of each panel of `plot_task`: first the algos,
+    the other algos' arms (e.g. MBPO at another real_ratio) and `MPR_OFF`; then, if there are
+    any, MoPAC's other arms (the second ablations), after "mopac" and `MPR_OFF` again."""
     ablations = {s.line for s in specs if s.arm and s.algo == "mopac" and s.line != MPR_OFF}
     panels = [[n for n in names if n not in ablations]]
     if ablations & set(names):
