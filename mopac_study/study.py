@@ -587,7 +587,9 @@ def plot_task(specs: Sequence[RunSpec], task: str, out: str | Path,
             _draw_curves(ax, curves[name], name, colours[name])
         if threshold is not None:
             ax.axhline(threshold, color="grey", ls="--", lw=1, label=f"threshold {threshold:g}")
-        ax.set_title(f"{task} ({task_specs[0].env}){title if len(panels) > 1 else ''}")
+        env = task_specs[0].env
+        name = task if task == env else f"{task} ({env})"
+        ax.set_title(name + (title if len(panels) > 1 else ""))
         ax.set_xlabel("environment steps")
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
