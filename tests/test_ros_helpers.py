@@ -34,7 +34,7 @@ def test_a_stopped_process_keeps_its_output_and_removes_its_log(ros_domain_id, t
     script = tmp_path / "hello.py"
     script.write_text("print('hello from the node', flush=True)\n")
     with NodeProcess(str(script), ros_domain_id) as proc:
-        wait_until(lambda: "hello from the node" in proc.output(), 60, what="the script's line")
+        wait_until(lambda: not proc.alive(), 60, what="the script to print and exit")
         log = proc.log_path
     assert not log.exists()
     assert "hello from the node" in proc.output()
