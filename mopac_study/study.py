@@ -580,16 +580,17 @@ def plot_task(specs: Sequence[RunSpec], task: str, out: str | Path,
     panels = plot_panels(task_specs, list(curves))
     tab20 = plt.get_cmap("tab20").colors
     colours = dict(zip(curves, (tab20[0::2] + tab20[1::2]) * 2))  # the 10 strong ones first
+    env = task_specs[0].env
+    heading = task if task == env else f"{task} ({env})"
+    titles = (heading, f"{heading}: second ablations") if len(panels) > 1 else (heading,)
     fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 4.2), sharey=True,
                              squeeze=False)
-    for ax, names, title in zip(axes[0], panels, ("", ": second ablations")):
+    for ax, names, title in zip(axes[0], panels, titles):
         for name in names:
             _draw_curves(ax, curves[name], name, colours[name])
         if threshold is not None:
             ax.axhline(threshold, color="grey", ls="--", lw=1, label=f"threshold {threshold:g}")
-        env = task_specs[0].env
-        name = task if task == env else f"{task} ({env})"
-        ax.set_title(name + (title if len(panels) > 1 else ""))
+        ax.set_title(title)
         ax.set_xlabel("environment steps")
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
